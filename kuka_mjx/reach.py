@@ -1,0 +1,342 @@
+"""Kuka iiwa reach task: a pure-functional MJX environment.
+
+The arm starts above a tray with its gripper pointing down; every episode a block is
+dropped at a random pose in the tray; the policy moves the fingertip with Cartesian
+displacement commands that differential IK turns into joint position targets. Reward,
+observation and limits follow the PyBullet KukaGymEnv the study modified (see README,
+"Differences from the original").
+
+`reset(rng)` and `step(state, action)` are pure, jit- and vmap-able, and follow the
+Brax `Env` interface. A robot's perturbation (kuka_mjx.perturbations) lives in
+`state.info["perturbation"]`: it is data carried with the state, not a code path.
+
+The task math (observation, distance, reward, command handling) is written once, over an
+array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_env.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from pathlib import Path
+from typing import Any, Literal
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from kuka_mjx import ik
+from kuka_mjx import perturbations as pert
+
+ASSET = Path(__file__).resolve().parent.parent / "assets" / "iiwa14_reach.xml"
+ActionMode = Literal["full", "xy-descend"]
+ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
+# Gripper pointing straight down with zero yaw: a half turn about the world y axis.
+GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
+# Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
+IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
+# The original's initial joint pose (PyBullet kuka.py), gripper down.
+PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReachConfig:
+    """Everything that defines the task. Defaults reproduce the original environment."""
+
+    action_mode: ActionMode = "full"  # "full": [dx, dy, dz, dyaw]; "xy-descend": [dx, dy], z falls
+    max_episode_steps: int = 1200
+    action_repeat: int = 1  # physics steps (240 Hz) per control step
+    max_step: float = 0.005  # metres per step at |action| = 1 (the original's dv)
+    max_yaw_step: float = 0.05  # radians per step at |action| = 1 (the original's da)
+    descend_step: float = 0.002  # metres per step of the xy-descend mode
+    workspace_x: tuple[float, float] = (0.50, 0.65)
+    workspace_y: tuple[float, float] = (-0.17, 0.22)
+    workspace_z: tuple[float, float] = (-0.175, 0.45)  # floor: 5 mm above the tray floor
+    max_target_yaw: float = 2.9
+    home_fingertip: tuple[float, float, float] = (0.537, 0.0, 0.25)
+    # rad/s caps on the joint targets. The original capped every motor at 0.35 rad/s; with
+    # that cap a straight reach to the far corner takes ~800 of the 1200 steps and PPO
+    # barely learns in 4M steps (README, "Differences"), so the default is the real arm's.
+    max_joint_speed: tuple[float, ...] = IIWA14_MAX_JOINT_SPEED
+    ik_damping: float = 0.05
+    ik_nullspace_gain: float = 0.05
+    block_x: tuple[float, float] = (0.55, 0.67)
+    block_y: tuple[float, float] = (0.0, 0.2)
+    block_yaw: tuple[float, float] = (np.pi / 2, 3 * np.pi / 2)
+    block_z: float = -0.15  # resting on the tray floor, as the original
+    block_half_extents: tuple[float, float, float] = (0.03, 0.015, 0.03)
+    success_distance: float = 0.008
+    far_distance: float = 1.0
+    far_reward: float = -1000.0
+    distance_weight: float = 10.0
+    step_cost: float = 1.0
+    success_bonus: float = 1000.0
+
+    @property
+    def action_size(self) -> int:
+        return 4 if self.action_mode == "full" else 2
+
+
+def default_config() -> ReachConfig:
+    return ReachConfig()
+
+
+class ReachEnv(Env):
+    """One robot reaching for a block. Vmap it (see kuka_mjx.batch) for many robots."""
+
+    def __init__(self, config: ReachConfig | None = None):
+        self.config = config or default_config()
+        if self.config.action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action mode {self.config.action_mode!r}; expected one of {ACTION_MODES}")
+        self.mj_model = load_model()
+        self.mjx_model = mjx.put_model(self.mj_model)
+        self.ids = SceneIds.of(self.mj_model)
+        self.home_qpos = home_qpos(self.config)
+        home = mujoco.MjData(self.mj_model)
+        home.qpos[:] = self.home_qpos
+        home.ctrl[:] = self.home_qpos
+        mujoco.mj_forward(self.mj_model, home)
+        self._home_data = mjx.put_data(self.mj_model, home)
+
+    # -- Brax Env interface -------------------------------------------------------
+
+    @property
+    def observation_size(self) -> int:
+        return pert.OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return self.config.action_size
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array, perturbation: pert.Perturbation | None = None) -> State:
+        """A fresh episode: arm at home, block at a newly drawn pose."""
+        rng, k_block, k_obs = jax.random.split(rng, 3)
+        perturbation = pert.clean() if perturbation is None else perturbation
+        block_pos, block_yaw = sample_block(self.config, k_block)
+        data = self._home_data.replace(mocap_pos=block_pos[None], mocap_quat=yaw_quat(block_yaw)[None])
+        obs = observe(self.ids.read(data), block_pos, block_yaw)
+        info = {
+            "rng": rng,
+            "perturbation": perturbation,
+            "target": jnp.asarray(self.config.home_fingertip, dtype=jnp.float32),
+            "target_yaw": jnp.zeros(()),
+            "block_pos": block_pos,
+            "block_yaw": block_yaw,
+            "steps": jnp.zeros((), jnp.int32),
+            "truncation": jnp.zeros(()),
+        }
+        metrics = {"distance": self._distance(data, info), "success": jnp.zeros(())}
+        return State(data, perturbation.corrupt_observation(obs, k_obs), jnp.zeros(()), jnp.zeros(()), metrics, info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One control step: command -> IK -> physics -> observation, reward, done."""
+        cfg, info = self.config, state.info
+        rng, k_act, k_obs = jax.random.split(info["rng"], 3)
+        dxyz, dyaw = displacement(cfg, action, jnp)
+        dxyz = info["perturbation"].corrupt_displacement(dxyz, k_act)
+        target, target_yaw = advance_target(cfg, info["target"], info["target_yaw"], dxyz, dyaw, jnp)
+
+        data = state.pipeline_state
+        for _ in range(cfg.action_repeat):
+            data = self._physics_step(data.replace(ctrl=self._joint_targets(data, target, target_yaw)))
+
+        info = {**info, "rng": rng, "target": target, "target_yaw": target_yaw}
+        distance = self._distance(data, info)
+        reward, success = reward_fn(cfg, distance, jnp)
+        steps = info["steps"] + 1
+        truncation = jnp.where(success, 0.0, (steps >= cfg.max_episode_steps).astype(jnp.float32))
+        done = jnp.maximum(success, truncation)
+        info = {**info, "steps": steps, "truncation": truncation}
+        obs = observe(self.ids.read(data), info["block_pos"], info["block_yaw"])
+        obs = info["perturbation"].corrupt_observation(obs, k_obs)
+        metrics = {"distance": distance, "success": success}
+        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
+    # -- helpers ------------------------------------------------------------------
+
+    def _joint_targets(self, data: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
+        s = self.ids.read(data)
+        q = data.qpos[: self.ids.nq_arm]
+        q_ik = q + ik_joint_step(self.config, s, target, target_yaw, q, self.home_qpos, jnp)
+        return rate_limit(self.config, self.mj_model, data.ctrl, q_ik, jnp)
+
+    def _physics_step(self, data: mjx.Data) -> mjx.Data:
+        # mjx.step would run the position stage (kinematics) before integrating, leaving
+        # site poses one step stale. Running the second half of the step first and the
+        # position/velocity stages after keeps `data` consistent with its qpos, so IK,
+        # observation and reward all read the current pose with one kinematics pass per
+        # step (C MuJoCo's mj_step2 then mj_step1). There are no constraints: contacts are
+        # off and joint targets are clipped to the joint limits, so qacc is qacc_smooth.
+        m = self.mjx_model
+        data = mjx.fwd_actuation(m, data)
+        data = mjx.fwd_acceleration(m, data)
+        data = mjx.euler(m, data.replace(qacc=data.qacc_smooth))
+        data = mjx.fwd_position(m, data)
+        return mjx.fwd_velocity(m, data)
+
+    def _distance(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
+        return block_distance(
+            self.config, data.site_xpos[self.ids.fingertip], info["block_pos"], info["block_yaw"], jnp
+        )
+
+
+# -- scene ------------------------------------------------------------------------
+
+
+def load_model() -> mujoco.MjModel:
+    """The MJCF scene of assets/."""
+    return mujoco.MjModel.from_xml_path(str(ASSET))
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneIds:
+    """Indices into MuJoCo arrays, read once from the model."""
+
+    gripper: int
+    fingertip: int
+    nq_arm: int
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> SceneIds:
+        return cls(
+            gripper=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "gripper"),
+            fingertip=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "fingertip"),
+            nq_arm=7,
+        )
+
+    def read(self, data: Any) -> dict[str, Any]:
+        """The poses the task reads, from MJX or C MuJoCo data alike."""
+        n = self.nq_arm
+        return {
+            "gripper_pos": data.site_xpos[self.gripper],
+            "gripper_rot": data.site_xmat[self.gripper].reshape(3, 3),
+            "fingertip_pos": data.site_xpos[self.fingertip],
+            "fingertip_rot": data.site_xmat[self.fingertip].reshape(3, 3),
+            "joint_anchor": data.xanchor[:n],
+            "joint_axis": data.xaxis[:n],
+        }
+
+
+@functools.lru_cache(maxsize=8)
+def home_qpos(config: ReachConfig) -> np.ndarray:
+    """Joint angles putting the fingertip at `home_fingertip`, gripper down.
+
+    Solved once with the same DLS step the environment uses, starting from the
+    original's joint pose, so the start pose is the paper's arm configuration moved to
+    the original's start position.
+    """
+    model = load_model()
+    data = mujoco.MjData(model)
+    ids = SceneIds.of(model)
+    q = np.array(PAPER_JOINTS)
+    target = np.array(config.home_fingertip)
+    # The damped pseudo-inverse lets the null-space pull leak a little into the task, so
+    # the last iterations drop it to land exactly on the target.
+    exact = dataclasses.replace(config, ik_nullspace_gain=0.0)
+    for i in range(600):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        cfg = config if i < 300 else exact
+        q = q + ik_joint_step(cfg, ids.read(data), target, 0.0, q, np.array(PAPER_JOINTS), np)
+    data.qpos[:] = q
+    mujoco.mj_kinematics(model, data)
+    err = np.linalg.norm(data.site_xpos[ids.fingertip] - target)
+    if err > 1e-4:
+        raise RuntimeError(f"home pose IK did not converge ({err:.2e} m)")
+    return q
+
+
+# -- task math, shared by MJX (xp=jnp) and C MuJoCo (xp=np) -------------------------------
+
+
+def ik_joint_step(
+    config: ReachConfig, s: dict[str, Any], target: Any, target_yaw: Any, q: Any, q_rest: Any, xp: Any
+) -> Any:
+    """One DLS step moving the fingertip to `target`, gripper down at `target_yaw`."""
+    jac = ik.site_jacobian(s["fingertip_pos"], s["joint_anchor"], s["joint_axis"], xp)
+    rot_target = ik.yaw_rotation(target_yaw, xp) @ GRIPPER_DOWN
+    error = xp.concatenate([target - s["fingertip_pos"], ik.orientation_error(s["fingertip_rot"], rot_target, xp)])
+    return ik.dls_step(jac, error, q, q_rest, config.ik_damping, config.ik_nullspace_gain, xp)
+
+
+def rate_limit(config: ReachConfig, model: mujoco.MjModel, ctrl: Any, q_target: Any, xp: Any) -> Any:
+    """Move the joint targets towards `q_target` no faster than max_joint_speed.
+
+    The whole step is scaled down together (not clipped joint by joint), so the fingertip
+    keeps heading where IK sent it even while the speed cap holds it back.
+    """
+    max_delta = xp.asarray(config.max_joint_speed) * model.opt.timestep
+    delta = q_target - ctrl
+    scale = xp.minimum(1.0, 1.0 / (xp.max(xp.abs(delta) / max_delta) + 1e-12))
+    new = ctrl + scale * delta
+    return xp.clip(new, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
+
+
+def displacement(config: ReachConfig, action: Any, xp: Any) -> tuple[Any, Any]:
+    """Commanded fingertip displacement (m) and yaw change (rad) for an action in [-1, 1]."""
+    a = xp.clip(action, -1.0, 1.0)
+    if config.action_mode == "full":
+        return a[:3] * config.max_step, a[3] * config.max_yaw_step
+    dxyz = xp.stack([a[0] * config.max_step, a[1] * config.max_step, -config.descend_step + 0.0 * a[0]])
+    return dxyz, 0.0 * a[0]
+
+
+def advance_target(config: ReachConfig, target: Any, target_yaw: Any, dxyz: Any, dyaw: Any, xp: Any) -> tuple[Any, Any]:
+    """Accumulate the command into the fingertip target, clamped to the workspace."""
+    lo = xp.asarray([config.workspace_x[0], config.workspace_y[0], config.workspace_z[0]])
+    hi = xp.asarray([config.workspace_x[1], config.workspace_y[1], config.workspace_z[1]])
+    target = xp.clip(target + dxyz, lo, hi)
+    target_yaw = xp.clip(target_yaw + dyaw, -config.max_target_yaw, config.max_target_yaw)
+    return target, target_yaw
+
+
+def block_distance(config: ReachConfig, point: Any, block_pos: Any, block_yaw: Any, xp: Any) -> Any:
+    """Distance from `point` to the surface of the block (0 inside it)."""
+    local = ik.yaw_rotation(block_yaw, xp).T @ (point - block_pos)
+    half = xp.asarray(config.block_half_extents)
+    return xp.linalg.norm(local - xp.clip(local, -half, half))
+
+
+def reward_fn(config: ReachConfig, distance: Any, xp: Any) -> tuple[Any, Any]:
+    """The paper's reward: -1000 beyond 1 m, else -10 d - 1; +1000 on reaching (d < 8 mm)."""
+    success = (distance < config.success_distance).astype(xp.float32)
+    shaped = xp.where(
+        distance > config.far_distance, config.far_reward, -config.distance_weight * distance - config.step_cost
+    )
+    return shaped + config.success_bonus * success, success
+
+
+def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) -> Any:
+    """The 9 observations of the original's getExtendedObservation.
+
+    [gripper x, y, z, yaw, pitch, roll, block x and y in the gripper frame, block yaw
+    relative to the gripper]. Angles are measured from the gripper-down pose: the raw
+    Euler angles of a downward gripper sit on the +-pi seam and would jump by 2 pi.
+    """
+    rot = s["gripper_rot"] @ GRIPPER_DOWN.T  # world rotation away from gripper-down
+    roll = xp.arctan2(rot[2, 1], rot[2, 2])
+    pitch = xp.arcsin(xp.clip(-rot[2, 0], -1.0, 1.0))
+    yaw = xp.arctan2(rot[1, 0], rot[0, 0])
+    rel = s["gripper_rot"].T @ (block_pos - s["gripper_pos"])
+    rel_yaw = xp.arctan2(xp.sin(block_yaw - yaw), xp.cos(block_yaw - yaw))
+    return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
+
+
+def sample_block(config: ReachConfig, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A fresh block pose: x, y and yaw uniform in the configured ranges."""
+    lo = jnp.array([config.block_x[0], config.block_y[0], config.block_yaw[0]])
+    hi = jnp.array([config.block_x[1], config.block_y[1], config.block_yaw[1]])
+    x, y, yaw = jax.random.uniform(rng, (3,), minval=lo, maxval=hi)
+    return jnp.stack([x, y, jnp.asarray(config.block_z, jnp.float32)]), yaw
+
+
+def yaw_quat(yaw: Any, xp: Any = jnp) -> Any:
+    """MuJoCo (w, x, y, z) quaternion of a rotation about z."""
+    return xp.stack([xp.cos(yaw / 2), 0.0 * yaw, 0.0 * yaw, xp.sin(yaw / 2)])

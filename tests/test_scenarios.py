@@ -1,0 +1,81 @@
+"""Named scenarios, the custom grammar, and the --describe table."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kuka_mjx import perturbations as pert
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_all_17_named_scenarios_build():
+    assert len(pert.SCENARIO_NAMES) == 17
+    for name in pert.SCENARIO_NAMES:
+        s = pert.scenario(name)
+        assert s.num_robots == 30
+
+
+@pytest.mark.parametrize(
+    ("name", "count", "kind", "magnitude"),
+    [("IV25", 25, "IV", 0.005), ("OF5", 5, "OF", 0.005), ("IF15-large", 15, "IF", 0.015), ("base", 0, None, 0.0)],
+)
+def test_scenario_contents(name, count, kind, magnitude):
+    s = pert.scenario(name)
+    assert int(s.perturbed_mask.sum()) == count
+    assert all(k == "clean" for k in s.kinds[: 30 - count])
+    assert all(k == kind for k in s.kinds[30 - count :])
+    assert all(m == pytest.approx(magnitude) for m in s.magnitudes[30 - count :])
+
+
+def test_multi_scenarios_spread_magnitudes():
+    s = pert.scenario("OF25-multi")
+    np.testing.assert_allclose(s.magnitudes[5:], np.linspace(0.005, 0.025, 25))
+    stacked = s.stacked()
+    np.testing.assert_allclose(np.asarray(stacked.act_offset[5:, 0]), np.linspace(0.005, 0.025, 25), rtol=1e-6)
+    assert np.all(np.asarray(stacked.act_offset[:5]) == 0)
+
+
+def test_custom_grammar_and_magnitude():
+    s = pert.scenario("OV7", robots=10, magnitude=0.0005)
+    assert s.kinds == ("clean",) * 3 + ("OV",) * 7
+    np.testing.assert_allclose(np.asarray(s.stacked().act_noise_high[3:, 0]), 0.001, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("name", "robots", "magnitude", "message"),
+    [("XX5", 30, None, "unknown scenario"), ("IF31", 30, None, "only 30 robots"), ("IF5", 30, -1.0, "magnitude")],
+)
+def test_bad_scenarios_raise(name, robots, magnitude, message):
+    with pytest.raises(ValueError, match=message):
+        pert.scenario(name, robots, magnitude)
+
+
+def test_describe_prints_the_per_robot_table():
+    out = subprocess.run(
+        [sys.executable, "train.py", "--scenario", "IV25", "--describe"], cwd=ROOT, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.strip().splitlines()
+    assert "25 perturbed" in lines[0]
+    rows = [line.split() for line in lines[2:]]
+    assert len(rows) == 30
+    assert rows[0][:2] == ["0", "clean"] and rows[29][:3] == ["29", "IV", "0.0050"]
+
+
+def test_unknown_scenario_is_a_one_line_usage_error(tmp_path):
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), "--scenario", "nope", "--out", str(tmp_path / "r")],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 2
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert "IV25" in out.stderr and "base" in out.stderr
+    assert not (tmp_path / "r").exists()

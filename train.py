@@ -1,0 +1,147 @@
+"""Train one shared PPO policy on 30 Kuka arms, some of them perturbed.
+
+    python train.py --scenario IV25            # the paper's experiment (4M env steps)
+    python train.py --scenario base --preset fast
+    python train.py --scenario IV25 --describe # which robots are perturbed, and how
+    python train.py --resume runs/IV25-s0-...  # continue an interrupted run
+
+Everything lands in --out (default runs/<scenario>-s<seed>-<timestamp>); see
+kuka_mjx/experiment.py for the layout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+from typing import NoReturn
+
+from kuka_mjx import perturbations as pert
+from kuka_mjx.reach import ACTION_MODES
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _steps(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if value != int(value):
+        raise argparse.ArgumentTypeError(f"not a whole number of steps: {text!r}")
+    return int(value)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from kuka_mjx.ppo import PRESETS
+
+    p = _Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    # Every option defaults to None so that --resume can tell given options from defaults.
+    p.add_argument(
+        "--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {{I,O}}{{F,V}}<count> (default IV25)"
+    )
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--steps", type=_steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
+    p.add_argument("--robots", type=int, help="number of robots sharing the policy (default 30)")
+    p.add_argument("--magnitude", type=float, help="perturbation magnitude in metres (default 0.005; -large 0.015)")
+    p.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
+    )
+    p.add_argument("--preset", choices=sorted(PRESETS), help="hyperparameter preset (default paper)")
+    p.add_argument("--eval-every", type=_steps, help="environment steps between evaluations (default 4e5)")
+    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
+    p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
+    p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")
+    p.add_argument("--describe", action="store_true", help="print the per-robot perturbation table and exit")
+    return p.parse_args(argv)
+
+
+_OPTION_FIELDS = {
+    "scenario": "scenario",
+    "seed": "seed",
+    "steps": "total_steps",
+    "robots": "robots",
+    "magnitude": "magnitude",
+    "action_mode": "action_mode",
+    "eval_every": "eval_every",
+    "eval_episodes": "eval_episodes",
+}
+
+
+def build_config(args: argparse.Namespace):  # -> TrainConfig
+    """The run's config from preset + options, validated; raises ValueError."""
+    from kuka_mjx.ppo import PRESETS, TrainConfig
+
+    given = {field: getattr(args, opt) for opt, field in _OPTION_FIELDS.items() if getattr(args, opt) is not None}
+    config = dataclasses.replace(TrainConfig(), **PRESETS[args.preset or "paper"], **given)
+    if config.total_steps <= 0:
+        raise ValueError(f"--steps must be > 0, got {config.total_steps}")
+    if config.eval_every <= 0 or config.eval_episodes <= 0:
+        raise ValueError("--eval-every and --eval-episodes must be > 0")
+    config.make_scenario()  # raises ValueError for bad scenario / robots / magnitude
+    return config
+
+
+def _check_resume_matches(args: argparse.Namespace, saved) -> None:
+    for opt, field in _OPTION_FIELDS.items():
+        value = getattr(args, opt)
+        if value is not None and value != getattr(saved, field):
+            flag = "--" + opt.replace("_", "-")
+            raise ValueError(f"{flag} {value} does not match the resumed run's {getattr(saved, field)}")
+    if args.preset is not None:
+        from kuka_mjx.ppo import PRESETS
+
+        if dataclasses.replace(saved, **PRESETS[args.preset]) != saved:
+            raise ValueError(f"--preset {args.preset} does not match the resumed run's hyperparameters")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from kuka_mjx import experiment
+
+    try:
+        if args.resume is not None:
+            if args.out is not None and args.out.resolve() != args.resume.resolve():
+                raise ValueError("--out cannot differ from --resume (a resumed run stays in its directory)")
+            config = experiment.load_resumable(args.resume)
+            _check_resume_matches(args, config)
+            out = args.resume
+        else:
+            config = build_config(args)
+            if args.describe:
+                print(config.make_scenario().describe())
+                return 0
+            out = args.out or experiment.default_out_dir(config)
+            experiment.check_new_run_dir(out)
+        if args.describe:
+            print(config.make_scenario().describe())
+            return 0
+    except (ValueError, experiment.RunError) as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+
+    print(f"run directory: {out}")
+    try:
+        final = experiment.train_runs([config], [out], resume=args.resume is not None)[0]
+    except KeyboardInterrupt:
+        print(f"interrupted; continue with: python train.py --resume {out}", file=sys.stderr)
+        return 130
+    except experiment.RunError as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"done in {final['wall_s']:.0f}s: success {final['all_success']:.2f} "
+        f"(clean {final['clean_success']:.2f}, perturbed {final['perturbed_success']:.2f}), "
+        f"score {final['all_score']:.0f}; policy in {out / 'policy'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
