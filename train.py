@@ -53,6 +53,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=ACTION_MODES,
         help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
     )
+    p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="hyperparameter preset (default paper)")
     p.add_argument("--eval-every", type=_steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
@@ -71,6 +72,7 @@ _OPTION_FIELDS = {
     "action_mode": "action_mode",
     "eval_every": "eval_every",
     "eval_episodes": "eval_episodes",
+    "max_episode_steps": "max_episode_steps",
 }
 
 
@@ -82,8 +84,8 @@ def build_config(args: argparse.Namespace):  # -> TrainConfig
     config = dataclasses.replace(TrainConfig(), **PRESETS[args.preset or "paper"], **given)
     if config.total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {config.total_steps}")
-    if config.eval_every <= 0 or config.eval_episodes <= 0:
-        raise ValueError("--eval-every and --eval-episodes must be > 0")
+    if config.eval_every <= 0 or config.eval_episodes <= 0 or config.max_episode_steps <= 0:
+        raise ValueError("--eval-every, --eval-episodes and --max-episode-steps must be > 0")
     config.make_scenario()  # raises ValueError for bad scenario / robots / magnitude
     return config
 
@@ -112,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
             config = experiment.load_resumable(args.resume)
             _check_resume_matches(args, config)
             out = args.resume
+            if experiment.is_complete(out) and not args.describe:
+                print(f"{out} is already complete (final.json); nothing to do")
+                return 0
         else:
             config = build_config(args)
             if args.describe:
@@ -127,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
 
     print(f"run directory: {out}")
+    experiment.enable_compilation_cache()
     try:
         final = experiment.train_runs([config], [out], resume=args.resume is not None)[0]
     except KeyboardInterrupt:

@@ -19,8 +19,10 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime
+import functools
 import importlib.metadata
 import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -89,6 +91,17 @@ def load_resumable(run_dir: Path) -> TrainConfig:
 def _checkpoints(run_dir: Path) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+
+
+def _saveable(ts: TrainState) -> dict[str, Any]:
+    """The state as {leaf index: array}; orbax refuses zero-size arrays (MJX has some)."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(ts)) if x.size > 0}
+
+
+def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState) -> TrainState:
+    leaves, treedef = jax.tree.flatten(abstract)
+    saved = mgr.restore(step, args=ocp.args.StandardRestore(_saveable(abstract)))
+    return treedef.unflatten([saved.get(str(i), jnp.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)])
 
 
 def _index(tree: Any, i: int) -> Any:
@@ -198,6 +211,27 @@ def _progress(runs: list[_RunFiles], steps: int, total: int, rate: float, metric
     )
 
 
+@functools.lru_cache(maxsize=4)
+def _compiled(static_key: tuple[Any, ...]) -> tuple[PPO, Callable, Callable, Callable]:
+    """The algorithm and its jitted, run-vmapped programs, shared by every batch of one config.
+
+    Seed, scenario and magnitude are data, so runs differing only in them reuse the same
+    compiled programs within a process (and the persistent compilation cache across).
+    """
+    algo = PPO(TrainConfig(**dict(static_key)))
+    init = jax.jit(jax.vmap(algo.init))
+    update = jax.jit(jax.vmap(algo.train_updates, in_axes=(0, None)))
+    evaluate = jax.jit(jax.vmap(algo.evaluate))
+    return algo, init, update, evaluate
+
+
+def enable_compilation_cache(path: Path | None = None) -> None:
+    """Reuse XLA programs across processes: a second `train.py` starts in seconds."""
+    path = path or Path(os.environ.get("KUKA_MJX_CACHE", Path.home() / ".cache" / "kuka_mjx" / "xla"))
+    jax.config.update("jax_compilation_cache_dir", str(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def train_runs(
     configs: Sequence[TrainConfig],
     run_dirs: Sequence[Path],
@@ -213,10 +247,9 @@ def train_runs(
     if len({c.static_key() for c in configs}) != 1:
         raise ValueError("runs batched together must differ only in scenario, magnitude and seed")
     cfg = configs[0]
-    algo = PPO(cfg)
+    algo, init, update, evaluate = _compiled(cfg.static_key())
     perts = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked() for c in configs])
     keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
-    init = jax.jit(jax.vmap(algo.init))
     runs = [_RunFiles(Path(d), c) for d, c in zip(run_dirs, configs)]
     managers = [_checkpoints(r.path) for r in runs]
 
@@ -227,7 +260,7 @@ def train_runs(
         for r, mgr in zip(runs, managers):
             step = mgr.latest_step()
             try:
-                restored.append(mgr.restore(step, args=ocp.args.StandardRestore(abstract)))
+                restored.append(_restore(mgr, step, abstract))
             except Exception as e:  # orbax raises many types for a damaged checkpoint
                 raise RunError(f"checkpoint {step} in {r.path} cannot be restored: {e}") from e
         if len({int(t.env_steps) for t in restored}) != 1:
@@ -240,12 +273,12 @@ def train_runs(
         ts = init(keys, perts)
         for r in runs:
             r.start(None)
-    update = jax.jit(jax.vmap(algo.train_updates, in_axes=(0, None)))
-    evaluate = jax.jit(jax.vmap(algo.evaluate))
 
     def checkpoint(ts: TrainState) -> None:
         for i, mgr in enumerate(managers):
-            mgr.save(int(ts.updates[i]), args=ocp.args.StandardSave(_index(ts, i)), force=True)
+            if mgr.latest_step() == int(ts.updates[i]):
+                continue
+            mgr.save(int(ts.updates[i]), args=ocp.args.StandardSave(_saveable(_index(ts, i))), force=True)
         for mgr in managers:
             mgr.wait_until_finished()
 

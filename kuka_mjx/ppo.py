@@ -118,6 +118,11 @@ class TrainState:
     updates: jax.Array
 
 
+def _strong(tree: Any) -> Any:
+    """The same arrays without weak types."""
+    return jax.tree.map(lambda x: jnp.array(x, dtype=jnp.result_type(x)), tree)
+
+
 class PPO:
     """The algorithm for one static configuration; all methods are pure and vmappable."""
 
@@ -159,11 +164,14 @@ class PPO:
             policy=self.networks.policy_network.init(k_policy),
             value=self.networks.value_network.init(k_value),
         )
+        # Brax's log-std parameter and normaliser epsilon start weakly typed; updates (and
+        # checkpoint restores) make them strong, which would compile the step twice.
+        params = _strong(params)
         obs_spec = specs.Array((self.env.observation_size,), jnp.dtype("float32"))
         return TrainState(
             params=params,
             opt_state=self.optimizer.init(params),
-            normalizer=running_statistics.init_state(obs_spec),
+            normalizer=_strong(running_statistics.init_state(obs_spec)),
             env_state=self.batch.reset(k_env, perturbations),
             rng=rng,
             env_steps=jnp.zeros((), jnp.int32),

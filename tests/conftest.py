@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
-import jax
-import pytest
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
 
-from kuka_mjx.batch import RobotBatch
-from kuka_mjx.reach import ReachEnv
+from kuka_mjx.rollout import default_gl_backend
+
+# MuJoCo binds its GL backend when first imported (below, through kuka_mjx.reach):
+# rendering tests need MUJOCO_GL (OSMesa on CPU, as tests/run.sh sets) chosen before that.
+default_gl_backend()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+from kuka_mjx.batch import RobotBatch  # noqa: E402
+from kuka_mjx.reach import ReachEnv  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -37,3 +49,81 @@ def batch_reset(batch):
 @pytest.fixture(scope="session")
 def batch_step(batch):
     return jax.jit(batch.step)
+
+
+# -- an exported policy, for rollout / export / gym tests (added for issue 6) ------------------
+
+
+@dataclasses.dataclass
+class ExportedRun:
+    """A run directory holding config.json and policy/ of random (untrained) networks."""
+
+    path: Path
+    algo: Any  # kuka_mjx.ppo.PPO
+    params: Any  # Brax policy params
+    normalizer: Any  # running_statistics state, fed fake observations
+
+
+@pytest.fixture(scope="session")
+def exported_run(tmp_path_factory) -> ExportedRun:
+    """No training: random policy params and a normaliser with non-trivial mean and std,
+    exported exactly as experiment.train_runs exports a finished run."""
+    from brax.training.acme import running_statistics, specs
+
+    from kuka_mjx import experiment
+    from kuka_mjx import policy as policy_io
+    from kuka_mjx.ppo import PPO, TrainConfig
+
+    config = TrainConfig(scenario="OF1", robots=2, total_steps=1000)
+    algo = PPO(config)
+    params = algo.networks.policy_network.init(jax.random.PRNGKey(0))
+    size = algo.env.observation_size
+    normalizer = running_statistics.init_state(specs.Array((size,), jnp.dtype("float32")))
+    k_scale, k_obs = jax.random.split(jax.random.PRNGKey(1))
+    scale = jax.random.uniform(k_scale, (size,), minval=0.01, maxval=0.5)
+    fake = 0.3 + scale * jax.random.normal(k_obs, (256, size))
+    normalizer = running_statistics.update(normalizer, fake)
+    path = tmp_path_factory.mktemp("run")
+    (path / "config.json").write_text(json.dumps(experiment.config_to_json(config), indent=2) + "\n")
+    meta = {
+        "observation_size": algo.env.observation_size,
+        "action_size": algo.env.action_size,
+        "hidden_sizes": list(config.policy_hidden),
+        "activation": config.activation,
+        "env": dataclasses.asdict(algo.env.config),
+        "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": 0},
+    }
+    policy_io.export(path / "policy", params, normalizer, meta)
+    return ExportedRun(path, algo, params, normalizer)
+
+
+TINY = {
+    "scenario": "IF2",
+    "robots": 4,
+    "total_steps": 3200,  # 5 updates of 4 robots x 20 steps x 8 unrolls
+    "eval_every": 1280,  # evaluations after updates 2, 4 and 5
+    "eval_episodes": 1,
+    "max_episode_steps": 150,
+}
+TINY_ARGS = [
+    "--scenario", "IF2", "--robots", "4", "--steps", "3200", "--eval-every", "1280",
+    "--eval-episodes", "1", "--max-episode-steps", "150",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    from kuka_mjx.ppo import TrainConfig
+
+    return TrainConfig(**TINY)
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, tiny_config):
+    """One short real training run (the whole pipeline), shared by the tests that read it."""
+    from kuka_mjx import experiment
+
+    experiment.enable_compilation_cache()
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    final = experiment.train_runs([tiny_config], [out], log=lambda _: None)[0]
+    return out, final

@@ -1,0 +1,99 @@
+"""MJX (float32) and plain C MuJoCo (float64) run the same task: same start, same actions, same episode."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from kuka_mjx import ik
+from kuka_mjx import perturbations as pert
+from kuka_mjx.mujoco_env import MujocoReach, robot_perturbation
+
+STEPS = 200
+ROBOTS = pert.DEFAULT_ROBOTS
+
+
+def _twin_runs(env, env_reset, env_step, scenario: str, robot: int) -> dict[str, np.ndarray]:
+    """Fingertips, rewards, observations and dones of both simulators over STEPS fixed actions."""
+    sim = MujocoReach(env.config, scenario, robot, robots=ROBOTS)
+    sim.reset(seed=7)
+    state = env_reset(jax.random.PRNGKey(0))
+    # The same start: C MuJoCo's block pose and this robot's perturbation in the MJX state.
+    p = jax.tree.map(lambda x: x[robot], pert.scenario(scenario, ROBOTS).stacked())
+    info = {
+        **state.info,
+        "block_pos": jnp.asarray(sim.block_pos, jnp.float32),
+        "block_yaw": jnp.asarray(sim.block_yaw, jnp.float32),
+        "perturbation": p,
+    }
+    state = state.replace(info=info)
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, (STEPS, env.action_size)).astype(np.float32)
+    out: dict[str, list] = {k: [] for k in ("tip_mjx", "tip_mj", "r_mjx", "r_mj", "obs_mjx", "obs_mj", "d_mjx", "d_mj")}
+    for a in actions:
+        state = env_step(state, jnp.asarray(a))
+        obs, reward, done, _ = sim.step(a)
+        out["tip_mjx"].append(np.asarray(state.pipeline_state.site_xpos[env.ids.fingertip]))
+        out["tip_mj"].append(sim.fingertip)
+        out["r_mjx"].append(float(state.reward))
+        out["r_mj"].append(reward)
+        out["obs_mjx"].append(np.asarray(state.obs))
+        out["obs_mj"].append(obs)
+        out["d_mjx"].append(float(state.done))
+        out["d_mj"].append(float(done))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+# Deterministic perturbations only: IV/OV noise comes from jax keys in MJX, numpy here.
+@pytest.mark.parametrize("scenario, robot", [("base", 0), ("OF5", ROBOTS - 1), ("IF5", ROBOTS - 1)])
+def test_mjx_and_mujoco_agree_over_200_steps(env, env_reset, env_step, scenario, robot):
+    run = _twin_runs(env, env_reset, env_step, scenario, robot)
+    tip_err = np.linalg.norm(run["tip_mjx"] - run["tip_mj"], axis=1)
+    assert tip_err.max() < 1e-3, f"fingertips differ by up to {tip_err.max():.2e} m"
+    assert np.abs(run["r_mjx"] - run["r_mj"]).max() < 1e-3
+    assert np.abs(run["obs_mjx"] - run["obs_mj"]).max() < 1e-4
+    np.testing.assert_array_equal(run["d_mjx"], run["d_mj"])
+    # The comparison means something only if the arm really travelled.
+    assert np.linalg.norm(run["tip_mj"] - run["tip_mj"][0], axis=1).max() > 0.03
+
+
+def test_fingertip_jacobian_is_mujocos():
+    """ik.site_jacobian on xanchor/xaxis, as MujocoReach uses it, equals mj_jacSite."""
+    sim = MujocoReach(seed=0)
+    m, d = sim.model, sim.data
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        sim.step(rng.uniform(-1, 1, 4))
+        s = sim.ids.read(d)
+        jac = ik.site_jacobian(s["fingertip_pos"], s["joint_anchor"], s["joint_axis"], np)
+        jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, jacr, sim.ids.fingertip)
+        np.testing.assert_allclose(jac, np.vstack([jacp, jacr])[:, : sim.ids.nq_arm], atol=1e-12)
+
+
+def test_reset_seeds_blocks_and_clean_and_perturbed_robots_alike():
+    cfg = MujocoReach(seed=0).config
+    clean, noisy = MujocoReach(scenario="IV5", robot=0, seed=3), MujocoReach(scenario="IV5", robot=ROBOTS - 1, seed=3)
+    assert noisy.kind == "IV" and clean.kind == "clean"
+    for episode in range(3):
+        o_clean, o_noisy = clean.reset(), noisy.reset()
+        np.testing.assert_array_equal(clean.block_pos, noisy.block_pos)
+        assert cfg.block_x[0] <= clean.block_pos[0] <= cfg.block_x[1]
+        assert cfg.block_y[0] <= clean.block_pos[1] <= cfg.block_y[1]
+        assert cfg.block_yaw[0] <= clean.block_yaw <= cfg.block_yaw[1]
+        for _ in range(3 + episode):  # IV noise leaves the physics alone: same states, noisy obs
+            o_clean, *_ = clean.step(np.zeros(4))
+            o_noisy, *_ = noisy.step(np.zeros(4))
+            noise = o_noisy - o_clean
+            assert np.all((noise >= 0.005 - 1e-12) & (noise <= 0.01 + 1e-12))
+    same = MujocoReach(scenario="IV5", robot=0, seed=3)
+    np.testing.assert_array_equal(same.reset(seed=11), MujocoReach(seed=99).reset(seed=11))
+
+
+def test_robot_out_of_range_and_unknown_scenario():
+    with pytest.raises(ValueError, match="out of range"):
+        robot_perturbation("IV5", 30, robots=30)
+    with pytest.raises(ValueError, match="unknown scenario"):
+        robot_perturbation("XX5", 0)

@@ -1,0 +1,172 @@
+"""train.py: the real pipeline at a tiny budget — artefacts, determinism, resume, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from kuka_mjx import experiment
+from kuka_mjx import policy as policy_io
+from tests.conftest import TINY_ARGS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def train_cli(*args: str, cwd: Path = ROOT, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "train.py"), *args], cwd=cwd, capture_output=True, text=True,
+                          **kwargs)  # fmt: skip
+
+
+def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
+    out, final = tiny_run
+    for name in ("config.json", "metrics.csv", "timing.csv", "curves.png", "final.json", "policy/policy.json"):
+        assert (out / name).is_file(), name
+    assert any((out / "tb").iterdir())
+    rows = read_csv(out / "metrics.csv")
+    assert [int(r["env_steps"]) for r in rows] == [1280, 2560, 3200]
+    for r in rows:  # the clean and the perturbed group are both reported
+        for group in ("all", "clean", "perturbed"):
+            assert 0.0 <= float(r[f"{group}_success"]) <= 1.0
+            assert 0 < float(r[f"{group}_length"]) <= tiny_config.max_episode_steps
+    # 'all' is the robot-weighted mean of the two groups (2 clean, 2 perturbed)
+    last = rows[-1]
+    assert float(last["all_score"]) == pytest.approx(
+        (float(last["clean_score"]) + float(last["perturbed_score"])) / 2, rel=1e-4
+    )
+    assert final["env_steps"] == 3200
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["config"]["scenario"] == "IF2" and saved["versions"]["jax"]
+    assert experiment.config_from_json(out) == tiny_config
+    pol = policy_io.load(out)
+    assert pol.observation_size == 9 and pol.action_size == 4
+    assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": 3200}
+
+
+def test_same_seed_same_metrics(tiny_run, tiny_config, tmp_path):
+    out, _ = tiny_run
+    experiment.train_runs([tiny_config], [tmp_path / "again"], log=lambda _: None)
+    assert (tmp_path / "again" / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
+
+
+def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tmp_path):
+    out, _ = tiny_run
+    run = tmp_path / "interrupted"
+    lines: list[str] = []
+
+    def interrupt_after_first_eval(line: str) -> None:
+        lines.append(line)
+        if len(lines) == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        experiment.train_runs([tiny_config], [run], log=interrupt_after_first_eval)
+    assert len(read_csv(run / "metrics.csv")) == 1 and not experiment.is_complete(run)
+    experiment.train_runs([experiment.load_resumable(run)], [run], resume=True, log=lambda _: None)
+    assert (run / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
+
+
+def _wait_for_checkpoint(run: Path, proc: subprocess.Popen, timeout: float = 600) -> None:
+    start = time.time()
+    while time.time() - start < timeout:
+        ckpt = run / "checkpoints"
+        if ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir()):
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"train.py ended early: {proc.stderr.read() if proc.stderr else ''}")
+        time.sleep(0.2)
+    raise AssertionError("no checkpoint appeared")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_cli_signal_then_resume(tiny_run, tmp_path, sig):
+    """Ctrl-C writes a checkpoint and exits 130; SIGKILL loses at most the work since the last
+    complete checkpoint. Either way --resume finishes the same curve as an uninterrupted run."""
+    out, _ = tiny_run
+    run = tmp_path / "run"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY_ARGS, "--out", str(run)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+    _wait_for_checkpoint(run, proc)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    if sig == signal.SIGINT and proc.returncode != 0:  # it may also have finished first
+        assert proc.returncode == 130, err
+        assert "--resume" in err
+    resumed = train_cli("--resume", str(run), env=env)
+    assert resumed.returncode == 0, resumed.stderr
+    assert (run / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
+    assert not list((run / "checkpoints").glob("*tmp*")), "a half-written checkpoint was left behind"
+
+
+def _snapshot(path: Path) -> dict[str, tuple[int, int]]:
+    return {str(p): (p.stat().st_size, p.stat().st_mtime_ns) for p in path.rglob("*") if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--scenario", "XX5"], "unknown scenario"),
+        (["--steps", "0"], "--steps"),
+        (["--steps", "-5"], "--steps"),
+        (["--scenario", "IF25", "--robots", "10"], "only 10 robots"),
+        (["--magnitude", "-0.1"], "magnitude"),
+        (["--robots", "many"], "invalid int"),
+    ],
+)
+def test_bad_options_exit_2_and_write_nothing(tmp_path, args, message):
+    result = train_cli(*args, "--out", str(tmp_path / "new"), cwd=tmp_path)
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+    assert not (tmp_path / "new").exists() and not (tmp_path / "runs").exists()
+
+
+def test_out_pointing_at_existing_run_is_refused(tiny_run):
+    out, _ = tiny_run
+    before = _snapshot(out)
+    result = train_cli(*TINY_ARGS, "--out", str(out))
+    assert result.returncode == 2 and "--resume" in result.stderr
+    assert _snapshot(out) == before
+
+
+def test_resume_errors(tiny_run, tmp_path):
+    out, _ = tiny_run
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = train_cli("--resume", str(empty))
+    assert result.returncode == 2 and "not a run directory" in result.stderr
+
+    no_ckpt = tmp_path / "no_ckpt"
+    shutil.copytree(out, no_ckpt)
+    shutil.rmtree(no_ckpt / "checkpoints")
+    (no_ckpt / "final.json").unlink()
+    result = train_cli("--resume", str(no_ckpt))
+    assert result.returncode == 2 and "no complete checkpoint" in result.stderr
+
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(out, corrupt)
+    (corrupt / "final.json").unlink()
+    for f in (corrupt / "checkpoints").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0 and "d" in {p.name for p in f.parents}:
+            f.write_bytes(b"\0" * 16)  # damage the array data, keep the metadata
+    before = _snapshot(corrupt)
+    result = train_cli("--resume", str(corrupt))
+    assert result.returncode == 2 and "cannot be restored" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert _snapshot(corrupt) == before
+
+    mismatch = train_cli("--resume", str(out), "--scenario", "OF5")
+    assert mismatch.returncode == 2 and "does not match" in mismatch.stderr
