@@ -81,7 +81,7 @@ def build_config(args: argparse.Namespace):  # -> TrainConfig
     from kuka_mjx.ppo import PRESETS, TrainConfig
 
     given = {field: getattr(args, opt) for opt, field in _OPTION_FIELDS.items() if getattr(args, opt) is not None}
-    config = dataclasses.replace(TrainConfig(), **PRESETS[args.preset or "paper"], **given)
+    config = dataclasses.replace(TrainConfig(), **{**PRESETS[args.preset or "paper"], **given})
     if config.total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {config.total_steps}")
     if config.eval_every <= 0 or config.eval_episodes <= 0 or config.max_episode_steps <= 0:

@@ -202,12 +202,16 @@ def plot_curves(run_dir: Path, title: str | None = None) -> Path:
 
 def _progress(runs: list[_RunFiles], steps: int, total: int, rate: float, metrics: dict[str, np.ndarray]) -> str:
     eta = (total - steps) / max(rate, 1e-9)
-    clean = np.nanmean(metrics["clean_success"]) if np.isfinite(metrics["clean_success"]).any() else float("nan")
-    pert = np.nanmean(metrics["perturbed_success"]) if np.isfinite(metrics["perturbed_success"]).any() else float("nan")
+
+    def success(group: str) -> str:  # a group with no robots (e.g. perturbed in `base`) is nan
+        values = np.asarray(metrics[f"{group}_success"], float)
+        return f"{np.nanmean(values):.2f}" if np.isfinite(values).any() else "-"
+
     label = runs[0].config.scenario if len(runs) == 1 else f"{len(runs)} runs"
     return (
         f"[{label}] steps {steps:,}/{total:,}  {rate * len(runs):,.0f} env-steps/s  ETA {eta:,.0f}s  "
-        f"success clean {clean:.2f} perturbed {pert:.2f}  score {np.nanmean(metrics['all_score']):.0f}"
+        f"success clean {success('clean')} perturbed {success('perturbed')}  "
+        f"score {np.nanmean(metrics['all_score']):.0f}"
     )
 
 

@@ -52,17 +52,20 @@ class TrainConfig:
     discounting: float = 0.995
     gae_lambda: float = 0.95
     clipping_epsilon: float = 0.2
-    entropy_cost: float = 0.0
+    entropy_cost: float = 1e-3
     reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
     max_grad_norm: float = 1.0
     unroll_length: int = 20
-    unrolls_per_update: int = 8  # sequences per robot per update
+    unrolls_per_update: int = 4  # sequences per robot per update
     num_minibatches: int = 4
-    update_epochs: int = 4
+    update_epochs: int = 8
     policy_hidden: tuple[int, ...] = (40, 20)
     value_hidden: tuple[int, ...] = (40, 20)
     activation: str = "tanh"
     init_log_std: float = -1.0
+    # Scale of the policy's output layer at init: near zero, so the first policy does not
+    # push every robot's (unobserved, accumulating) target off to one workspace corner.
+    init_mean_scale: float = 0.01
     # evaluation and bookkeeping
     eval_every: int = 400_000  # env steps
     eval_episodes: int = 2  # deterministic episodes per robot per evaluation
@@ -100,8 +103,8 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    # Tuned on `base` for speed on a 2-core CPU (see README, "Presets").
-    "fast": {"learning_rate": 3e-4, "entropy_cost": 1e-3, "clipping_epsilon": 0.3},
+    # Tuned on `base`: the same algorithm, half the budget (README, "Presets").
+    "fast": {"total_steps": 2_000_000, "eval_every": 200_000},
 }
 
 
@@ -140,6 +143,8 @@ class PPO:
             distribution_type="normal",  # state-independent std, as TF-Agents' PPO
             noise_std_type="log",
             init_noise_std=float(jnp.exp(config.init_log_std)),
+            mean_kernel_init_fn=jax.nn.initializers.orthogonal,
+            mean_kernel_init_kwargs={"scale": config.init_mean_scale},
         )
         self.make_policy = ppo_networks.make_inference_fn(self.networks)
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
