@@ -52,13 +52,13 @@ class TrainConfig:
     discounting: float = 0.995
     gae_lambda: float = 0.95
     clipping_epsilon: float = 0.2
-    entropy_cost: float = 1e-3
+    entropy_cost: float = 0.0
     reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
     max_grad_norm: float = 1.0
     unroll_length: int = 20
-    unrolls_per_update: int = 4  # sequences per robot per update
+    unrolls_per_update: int = 8  # sequences per robot per update
     num_minibatches: int = 4
-    update_epochs: int = 8
+    update_epochs: int = 4
     policy_hidden: tuple[int, ...] = (40, 20)
     value_hidden: tuple[int, ...] = (40, 20)
     activation: str = "tanh"
@@ -103,8 +103,9 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {},
-    # Tuned on `base`: the same algorithm, half the budget (README, "Presets").
-    "fast": {"total_steps": 2_000_000, "eval_every": 200_000},
+    # Tuned on `base`: the same algorithm, half the budget, which already reaches ~96 %
+    # success there (README, "Learning"); a faster look, not the paper's protocol.
+    "fast": {"total_steps": 2_000_000},
 }
 
 

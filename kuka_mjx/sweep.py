@@ -1,0 +1,357 @@
+"""Sweeps: many (scenario, seed) runs trained as a few vmapped programs, resumably.
+
+A sweep is a results directory holding one run directory per (scenario, seed), named
+`<scenario>-s<seed>`, each in the layout of `experiment.train_runs` (what train.py writes).
+Runs go through `train_runs` in groups of up to `batch`: seed, scenario and magnitude are
+data on the leading run axis, so one compiled program trains a whole group, whatever its
+mix of scenarios. On a 2-core CPU a single 30-robot run already keeps both cores busy, so a
+batch trains at about the same env-steps/s as one run at a time (measure it with
+`compare_sequential`); what batching saves is compiles and per-run dispatch, and it pays
+on wider hardware.
+
+Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run
+directory left by an interrupted sweep is cleared and that run restarts from scratch: runs
+batched together must start at the same step, and a restart costs at most one group.
+A complete run whose config differs from the one asked for is an error, never skipped.
+
+Backends: "local" trains the groups one after another in this process; "ray" makes every
+group a Ray task (`ray.remote`) that trains into a scratch directory on its worker and
+sends the run directories back as archives, so the results land in the same directory
+with or without a shared filesystem.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import re
+import shutil
+import tarfile
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+from kuka_mjx import experiment
+from kuka_mjx import perturbations as pert
+from kuka_mjx.ppo import TrainConfig
+
+RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9-]+)-s(?P<seed>\d+)$")
+# What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
+REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png)$")
+BACKENDS = ("local", "ray")
+
+Log = Callable[[str], None]
+
+
+class SweepError(Exception):
+    """Bad sweep input or a results directory that cannot be used as asked."""
+
+
+class GroupFailed(Exception):
+    """Some groups of a sweep failed to train (the others' results are kept)."""
+
+
+# -- input --------------------------------------------------------------------------------
+
+
+def parse_seeds(spec: str) -> list[int]:
+    """'0-2' -> [0, 1, 2]; '0,3,5' -> [0, 3, 5]; items may mix ('0-2,7'); duplicates dropped."""
+    seeds: list[int] = []
+    for item in spec.split(","):
+        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", item)
+        if not m:
+            raise SweepError(f"bad --seeds {spec!r}: expected e.g. '0-2' or '0,3,5' (non-negative integers)")
+        lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
+        if hi < lo:
+            raise SweepError(f"bad --seeds {spec!r}: range {lo}-{hi} is empty")
+        seeds += [s for s in range(lo, hi + 1) if s not in seeds]
+    return seeds
+
+
+def parse_scenarios(spec: str, robots: int) -> list[str]:
+    """'all' -> the paper's 17 scenarios; else a comma list, each checked against `robots`."""
+    names = list(pert.SCENARIO_NAMES) if spec.strip() == "all" else [s.strip() for s in spec.split(",")]
+    if not all(names):
+        raise SweepError(f"bad --scenarios {spec!r}: empty name")
+    for name in names:
+        try:
+            pert.scenario(name, robots)
+        except ValueError as e:
+            raise SweepError(str(e)) from None
+    return list(dict.fromkeys(names))
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One run of a sweep: its config and its directory."""
+
+    config: TrainConfig
+    path: Path
+
+    @property
+    def name(self) -> str:
+        return self.path.name
+
+    @property
+    def env_steps(self) -> int:
+        return self.config.num_updates * self.config.steps_per_update
+
+
+def run_name(config: TrainConfig) -> str:
+    return f"{config.scenario}-s{config.seed}"
+
+
+def plan(base: TrainConfig, scenarios: Sequence[str], seeds: Sequence[int], out: Path) -> list[Run]:
+    """Every (scenario, seed) run of the sweep, scenario-major."""
+    runs = []
+    for s in scenarios:
+        for k in seeds:
+            config = dataclasses.replace(base, scenario=s, seed=k)
+            runs.append(Run(config, out / run_name(config)))
+    return runs
+
+
+def check_out_dir(out: Path) -> None:
+    """An existing --out is reused only if it holds nothing but run directories and a report."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise SweepError(f"--out {out} exists and is not a directory")
+    for entry in sorted(out.iterdir()):
+        if entry.is_dir() and RUN_DIR.match(entry.name):
+            continue
+        if entry.is_file() and REPORT_FILES.match(entry.name):
+            continue
+        raise SweepError(f"--out {out} is not a sweep directory (it contains {entry.name!r}); choose another --out")
+
+
+def split_complete(runs: Sequence[Run]) -> tuple[list[Run], list[Run]]:
+    """(complete, to train). A complete run must have been trained with the planned config."""
+    done, todo = [], []
+    for r in runs:
+        if not experiment.is_complete(r.path):
+            todo.append(r)
+            continue
+        try:
+            saved = experiment.config_from_json(r.path)
+        except (OSError, ValueError, TypeError, KeyError) as e:
+            raise SweepError(f"{r.path} is complete but its config.json is unreadable: {e}") from e
+        if saved != r.config:
+            diff = ", ".join(
+                f"{f.name} {getattr(saved, f.name)!r} (asked {getattr(r.config, f.name)!r})"
+                for f in dataclasses.fields(TrainConfig)
+                if getattr(saved, f.name) != getattr(r.config, f.name)
+            )
+            raise SweepError(f"{r.path} was trained with a different config: {diff}; use another --out")
+        done.append(r)
+    return done, todo
+
+
+def make_groups(runs: Sequence[Run], batch: int | None) -> list[list[Run]]:
+    """Consecutive chunks of at most `batch` runs (None: all runs in one program)."""
+    size = len(runs) if batch is None else batch
+    return [list(runs[i : i + size]) for i in range(0, len(runs), max(size, 1))]
+
+
+# -- training -----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """What a sweep did: runs skipped and trained, env steps, wall time."""
+
+    skipped: list[str]
+    trained: list[str]
+    env_steps: int
+    wall_s: float
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.env_steps / max(self.wall_s, 1e-9)
+
+
+def _clear(run: Run, log: Log) -> None:
+    if run.path.exists():
+        log(f"clearing incomplete run {run.name} (it restarts from scratch)")
+        shutil.rmtree(run.path)
+
+
+class _Progress:
+    """Runs done / total, env-steps/s and ETA over the whole sweep, one line per group."""
+
+    def __init__(self, total_runs: int, done_runs: int, todo: Sequence[Run], n_groups: int, log: Log):
+        self.total, self.done, self.n_groups, self.log = total_runs, done_runs, n_groups, log
+        self.steps_left = sum(r.env_steps for r in todo)
+        self.steps_done = 0
+        self.t0 = time.perf_counter()
+
+    def group_done(self, index: int, group: Sequence[Run]) -> None:
+        self.done += len(group)
+        steps = sum(r.env_steps for r in group)
+        self.steps_done += steps
+        self.steps_left -= steps
+        elapsed = time.perf_counter() - self.t0
+        rate = self.steps_done / max(elapsed, 1e-9)
+        self.log(
+            f"group {index}/{self.n_groups} done: runs done {self.done}/{self.total}  "
+            f"{rate:,.0f} env-steps/s over the sweep  ETA {self.steps_left / max(rate, 1e-9):,.0f}s"
+        )
+
+
+def run_sweep(
+    runs: Sequence[Run],
+    batch: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
+    cpus_per_task: float = 1,
+    log: Log = print,
+) -> SweepResult:
+    """Train every incomplete run of `runs` in groups of up to `batch`; skip complete ones."""
+    if backend not in BACKENDS:
+        raise SweepError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
+    if batch is not None and batch < 1:
+        raise SweepError(f"--batch must be >= 1, got {batch}")
+    done, todo = split_complete(runs)
+    groups = make_groups(todo, batch)
+    log(
+        f"sweep: {len(runs)} runs, {len(done)} already complete (skipped), {len(todo)} to train "
+        f"in {len(groups)} group(s) of <= {max((len(g) for g in groups), default=0)} runs ({backend})"
+    )
+    t0 = time.perf_counter()
+    if not todo:
+        log("nothing to train")
+        return SweepResult([r.name for r in done], [], 0, 0.0)
+    for r in todo:
+        _clear(r, log)
+    progress = _Progress(len(runs), len(done), todo, len(groups), log)
+    if backend == "local":
+        for i, group in enumerate(groups, 1):
+            log(f"group {i}/{len(groups)}: training {', '.join(r.name for r in group)}")
+            prefix = f"[group {i}/{len(groups)}] "
+            experiment.train_runs(
+                [r.config for r in group], [r.path for r in group], log=lambda s, prefix=prefix: log(prefix + s)
+            )
+            progress.group_done(i, group)
+    else:
+        _run_ray(groups, address, cpus_per_task, progress, log)
+    steps = sum(r.env_steps for r in todo)
+    wall = time.perf_counter() - t0
+    rate = steps / max(wall, 1e-9)
+    log(f"sweep done: {len(todo)} run(s), {steps:,} env steps in {wall:,.0f}s ({rate:,.0f} env-steps/s)")
+    return SweepResult([r.name for r in done], [r.name for r in todo], steps, wall)
+
+
+def _pack(path: Path) -> bytes:
+    buf = io.BytesIO()
+    with tarfile.open(fileobj=buf, mode="w:gz") as tar:
+        tar.add(path, arcname=path.name)
+    return buf.getvalue()
+
+
+def _unpack(data: bytes, parent: Path) -> None:
+    with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
+        tar.extractall(parent, filter="data")
+
+
+def train_group_packed(configs: list[TrainConfig], names: list[str]) -> list[tuple[str, bytes]]:
+    """A Ray task's body: train one group into a scratch dir, return each run dir as a .tar.gz."""
+    experiment.enable_compilation_cache()
+    with tempfile.TemporaryDirectory(prefix="kuka_mjx_sweep_") as tmp:
+        paths = [Path(tmp) / n for n in names]
+        label = names[0] if len(names) == 1 else f"{names[0]} +{len(names) - 1} more"
+        experiment.train_runs(configs, paths, log=lambda s: print(f"[{label}] {s}"))
+        return [(p.name, _pack(p)) for p in paths]
+
+
+def _run_ray(groups: list[list[Run]], address: str | None, cpus_per_task: float, progress: _Progress, log: Log) -> None:
+    """Each group a Ray task; results unpacked into the results directory as tasks finish."""
+    import ray
+
+    if not ray.is_initialized():
+        # address None starts a local instance; "auto" or "ray://host:10001" joins a cluster.
+        ray.init(address=address, include_dashboard=False, log_to_driver=True)
+    task = ray.remote(num_cpus=cpus_per_task)(train_group_packed)
+    pending = {}
+    for i, group in enumerate(groups, 1):
+        ref = task.remote([r.config for r in group], [r.name for r in group])
+        pending[ref] = (i, group)
+        log(f"group {i}/{len(groups)}: submitted as a Ray task: {', '.join(r.name for r in group)}")
+    failed = []
+    while pending:
+        ready, _ = ray.wait(list(pending), num_returns=1)
+        i, group = pending.pop(ready[0])
+        try:
+            packed = ray.get(ready[0])
+        except Exception as e:  # a failed task must not lose the groups still running
+            log(f"group {i}/{len(groups)} failed: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            failed.append(i)
+            continue
+        for name, data in packed:
+            dest = group[0].path.parent
+            dest.mkdir(parents=True, exist_ok=True)
+            if (dest / name).exists():
+                shutil.rmtree(dest / name)
+            _unpack(data, dest)
+        progress.group_done(i, group)
+    if failed:
+        raise GroupFailed(f"{len(failed)} of {len(groups)} Ray task(s) failed (groups {failed}); rerun to retry them")
+
+
+# -- batched vs one after another -----------------------------------------------------------
+
+
+def _train_seconds(run_dir: Path) -> tuple[float, float]:
+    """(wall seconds of the whole run, seconds after its first evaluation): the second excludes compiling."""
+    import csv
+
+    with open(run_dir / "timing.csv", newline="") as f:
+        walls = [float(r["wall_s"]) for r in csv.DictReader(f)]
+    total = json.loads((run_dir / "final.json").read_text())["wall_s"]
+    return total, walls[-1] - walls[0]
+
+
+def compare_sequential(configs: Sequence[TrainConfig], root: Path, log: Log = print) -> dict[str, Any]:
+    """Train `configs` as one batched program and then one run at a time, side by side.
+
+    Writes root/batched/, root/sequential/ and root/speedup.json; returns the timings. The
+    steady-state numbers leave out everything before each run's first evaluation (tracing
+    and compiling, paid once per program shape; the persistent cache makes it cheap later).
+    """
+    configs = list(configs)
+    steps = sum(c.num_updates * c.steps_per_update for c in configs)
+    t0 = time.perf_counter()
+    batched = [root / "batched" / run_name(c) for c in configs]
+    experiment.train_runs(configs, batched, log=lambda s: log("[batched] " + s))
+    batched_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sequential = [root / "sequential" / run_name(c) for c in configs]
+    for c, path in zip(configs, sequential):
+        experiment.train_runs([c], [path], log=lambda s: log("[sequential] " + s))
+    sequential_s = time.perf_counter() - t0
+    batched_steady = _train_seconds(batched[0])[1]
+    sequential_steady = sum(_train_seconds(p)[1] for p in sequential)
+    result = {
+        "runs": [run_name(c) for c in configs],
+        "robots": configs[0].robots,
+        "env_steps_per_run": steps // len(configs),
+        "evaluations_per_run": sum(1 for _ in open(batched[0] / "metrics.csv")) - 1,
+        "batched_s": batched_s,
+        "sequential_s": sequential_s,
+        "speedup": sequential_s / batched_s,
+        "batched_steady_s": batched_steady,
+        "sequential_steady_s": sequential_steady,
+        "steady_speedup": sequential_steady / max(batched_steady, 1e-9),
+        "batched_env_steps_per_s": steps / batched_s,
+        "sequential_env_steps_per_s": steps / sequential_s,
+    }
+    (root / "speedup.json").write_text(json.dumps(result, indent=2) + "\n")
+    log(
+        f"batched: {batched_s:,.1f}s ({result['batched_env_steps_per_s']:,.0f} env-steps/s); "
+        f"one after another: {sequential_s:,.1f}s ({result['sequential_env_steps_per_s']:,.0f} env-steps/s); "
+        f"speedup {result['speedup']:.2f}x (after the first evaluation, i.e. without compiling: "
+        f"{batched_steady:,.1f}s vs {sequential_steady:,.1f}s, {result['steady_speedup']:.2f}x)"
+    )
+    return result
