@@ -15,37 +15,22 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
-from typing import NoReturn
 
+from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
 from kuka_mjx.reach import ACTION_MODES
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _steps(text: str) -> int:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if value != int(value):
-        raise argparse.ArgumentTypeError(f"not a whole number of steps: {text!r}")
-    return int(value)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from kuka_mjx.ppo import PRESETS
 
-    p = _Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     # Every option defaults to None so that --resume can tell given options from defaults.
     p.add_argument(
         "--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {{I,O}}{{F,V}}<count> (default IV25)"
     )
     p.add_argument("--seed", type=int, help="random seed (default 0)")
-    p.add_argument("--steps", type=_steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
+    p.add_argument("--steps", type=cli.steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
     p.add_argument("--robots", type=int, help="number of robots sharing the policy (default 30)")
     p.add_argument("--magnitude", type=float, help="perturbation magnitude in metres (default 0.005; -large 0.015)")
     p.add_argument(
@@ -55,7 +40,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
     p.add_argument("--preset", choices=sorted(PRESETS), help="hyperparameter preset (default paper)")
-    p.add_argument("--eval-every", type=_steps, help="environment steps between evaluations (default 4e5)")
+    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
     p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")

@@ -12,7 +12,6 @@ extra `[deploy]` (onnx; onnxruntime to run it).
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from kuka_mjx import cli
 from kuka_mjx import policy as policy_io
 
 OPSET = 17
@@ -100,7 +100,7 @@ def export_onnx(run_dir: Path, out: Path) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m kuka_mjx.export", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m kuka_mjx.export", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path, help="a training run directory (or its policy/ directory)")
     p.add_argument("--onnx", type=Path, required=True, help="where to write the ONNX model")
     args = p.parse_args(argv)

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from kuka_mjx import cli
 from kuka_mjx import policy as policy_io
 
 if TYPE_CHECKING:
@@ -273,7 +274,7 @@ def _video_frames(episodes: list[Episode]) -> list[np.ndarray]:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="python -m kuka_mjx.rollout", description=__doc__.splitlines()[0])
+    p = cli.Parser(prog="python -m kuka_mjx.rollout", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path, help="a training run directory (or a policy/ directory)")
     p.add_argument("--episodes", type=int, default=3)
     p.add_argument("--video", type=Path, default=None, help="write an mp4 of the episodes here")

@@ -22,11 +22,10 @@ import math
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import NoReturn
 
 import numpy as np
 
-from kuka_mjx import experiment
+from kuka_mjx import cli, experiment
 from kuka_mjx.ppo import TrainConfig
 
 # -- the verdict rule: constants, then the words that go into the report --------------------
@@ -462,13 +461,8 @@ def write_report(results: Path) -> Path:
     return path
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
 def main(argv: list[str] | None = None) -> int:
-    p = _Parser(prog="sweeps.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.Parser(prog="sweeps.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
     args = p.parse_args(argv)
     if not args.results.is_dir():

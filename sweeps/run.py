@@ -17,38 +17,23 @@ import argparse
 import dataclasses
 import sys
 from pathlib import Path
-from typing import NoReturn
 
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def _steps(text: str) -> int:
-    """A whole number of steps, '4e6' allowed."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if value != int(value):
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}")
-    return int(value)
+from kuka_mjx import cli
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from kuka_mjx.ppo import PRESETS
     from kuka_mjx.sweep import BACKENDS
 
-    p = _Parser(prog="sweeps.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.Parser(prog="sweeps.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenarios", default="all", help="'all' (the paper's 17) or a comma list, e.g. base,OF15")
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
-    p.add_argument("--steps", type=_steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
+    p.add_argument("--steps", type=cli.steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="hyperparameter preset (default paper)")
     p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
-    p.add_argument("--eval-every", type=_steps, help="environment steps between evaluations (default 4e5)")
+    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
     p.add_argument(
         "--batch",
