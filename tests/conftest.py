@@ -74,7 +74,9 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     from kuka_mjx import policy as policy_io
     from kuka_mjx.ppo import PPO, TrainConfig
 
-    config = TrainConfig(scenario="OF1", robots=2, total_steps=1000)
+    # A full-scale output layer (not training's near-zero init), so that some of these
+    # random policies' means exceed [-1, 1] and the export is checked on clipped actions too.
+    config = TrainConfig(scenario="OF1", robots=2, total_steps=1000, init_mean_scale=1.0)
     algo = PPO(config)
     params = algo.networks.policy_network.init(jax.random.PRNGKey(0))
     size = algo.env.observation_size
