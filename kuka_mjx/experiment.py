@@ -23,6 +23,8 @@ import functools
 import importlib.metadata
 import json
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -288,27 +290,32 @@ def train_runs(
 
     evals_done = len(runs[0].rows)
     wall_base = float(_last_wall(runs[0].path)) if resume else 0.0
-    try:
-        while int(ts.updates[0]) < cfg.num_updates:
-            n = min(cfg.updates_per_eval, cfg.num_updates - int(ts.updates[0]))
-            steps_before, t0 = int(ts.env_steps[0]), time.perf_counter()
-            ts, train_metrics = update(ts, n)
-            eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, ts.updates[0])
-            metrics = jax.device_get({**evaluate(ts, eval_keys), **train_metrics})
-            steps = int(ts.env_steps[0])
-            wall = wall_base + time.perf_counter() - t_start
-            rate = (steps - steps_before) / (time.perf_counter() - t0)
-            for i, r in enumerate(runs):
-                values = {k: v[i] for k, v in metrics.items()}
-                r.append(_to_row({**values, "env_steps": steps, "updates": ts.updates[i]}), wall, rate)
-            evals_done += 1
-            log(_progress(runs, steps, cfg.num_updates * cfg.steps_per_update, rate, metrics))
-            if evals_done % cfg.checkpoint_every == 0:
-                checkpoint(ts)
-    except KeyboardInterrupt:
-        log("interrupted: writing a checkpoint of the last completed evaluation")
-        checkpoint(ts)
-        raise
+    complete = ts  # the newest state whose evaluation rows are all written
+    with _StopOnCtrlC(log) as stop:
+        try:
+            while int(ts.updates[0]) < cfg.num_updates:
+                n = min(cfg.updates_per_eval, cfg.num_updates - int(ts.updates[0]))
+                steps_before, t0 = int(ts.env_steps[0]), time.perf_counter()
+                ts, train_metrics = update(ts, n)
+                eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, ts.updates[0])
+                metrics = jax.device_get({**evaluate(ts, eval_keys), **train_metrics})
+                steps = int(ts.env_steps[0])
+                wall = wall_base + time.perf_counter() - t_start
+                rate = (steps - steps_before) / (time.perf_counter() - t0)
+                for i, r in enumerate(runs):
+                    values = {k: v[i] for k, v in metrics.items()}
+                    r.append(_to_row({**values, "env_steps": steps, "updates": ts.updates[i]}), wall, rate)
+                complete = ts
+                evals_done += 1
+                log(_progress(runs, steps, cfg.num_updates * cfg.steps_per_update, rate, metrics))
+                if evals_done % cfg.checkpoint_every == 0 or stop.requested:
+                    checkpoint(ts)
+                if stop.requested:
+                    raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            log("interrupted: checkpoint of the last completed evaluation written")
+            checkpoint(complete)
+            raise
     checkpoint(ts)
     finals = []
     for i, r in enumerate(runs):
@@ -330,6 +337,31 @@ def train_runs(
         (r.path / "final.json").write_text(json.dumps(final, indent=2) + "\n")
         finals.append(final)
     return finals
+
+
+class _StopOnCtrlC:
+    """The first Ctrl-C asks the loop to stop after the current evaluation, so a checkpoint
+    is never interrupted half-way; a second one interrupts at once."""
+
+    def __init__(self, log: Callable[[str], None]):
+        self.log = log
+        self.requested = False
+        self._previous: Any = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.log("Ctrl-C: stopping after the current evaluation (Ctrl-C again to stop now)")
+
+    def __enter__(self) -> _StopOnCtrlC:
+        if threading.current_thread() is threading.main_thread():  # signals reach only the main thread
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
 
 
 def _last_wall(run_dir: Path) -> str:
