@@ -1,0 +1,93 @@
+"""The benchmark's pipeline end to end at tiny sizes: JSON and Markdown with the expected keys.
+
+No speed assertions (speed is what `python -m kuka_mjx.bench` reports). The plan keeps to
+what compiles quickly: one env size, a few cheap profile parts, and no PPO section (its
+compile alone takes ~30-50 s on two cores; training itself is covered by test_train).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from kuka_mjx import bench
+
+TINY = dataclasses.replace(
+    bench.Plan.quick(),
+    env_robots=(1,),
+    env_steps=2,
+    env_seconds=0.05,
+    cmujoco_seconds=0.1,
+    pybullet_seconds=0.2,
+    profile_robots=2,
+    profile_steps=2,
+    profile_seconds=0.05,
+    profile_only=("physics.fwd_actuation", "physics.euler", "ik"),
+    ppo=False,
+)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    r = bench.run(TINY, log=lambda _: None)
+    json_path, md_path = bench.write(r, out)
+    return r, json.loads(json_path.read_text()), md_path.read_text()
+
+
+def test_json_has_every_section(result):
+    r, loaded, _ = result
+    assert loaded == json.loads(json.dumps(r))  # JSON-able as is
+    for key in ("date", "machine", "versions", "plan", "cmujoco", "pybullet", "mjx_env", "ppo", "profile", "ratios"):
+        assert key in loaded
+    assert loaded["machine"]["cores"] >= 1
+    assert loaded["ppo"] == bench.SKIPPED_PPO
+
+
+def test_cmujoco_limit_is_single_thread_times_cores(result):
+    cmj = result[1]["cmujoco"]
+    assert cmj["single_thread_steps_per_s"] > 0 and cmj["multiprocess_steps_per_s"] > 0
+    assert cmj["limit_steps_per_s"] == pytest.approx(cmj["single_thread_steps_per_s"] * cmj["cores"])
+
+
+def test_pybullet_measured_or_skipped_cleanly(result):
+    pyb = result[1]["pybullet"]
+    if isinstance(pyb, str):
+        assert pyb == bench.SKIPPED_PYBULLET
+    else:
+        assert pyb["steps"] > 0 and pyb["env_steps_per_s"] > 0 and pyb["step_only_steps_per_s"] > 0
+
+
+def test_env_rows_and_ratios(result):
+    loaded = result[1]
+    (row,) = loaded["mjx_env"]
+    assert row["robots"] == 1 and row["scenario"] == "base"
+    assert row["env_steps_per_s"] > 0 and row["compile_s"] > 0 and row["nonfinite_resets"] == 0
+    assert row["fraction_of_cmujoco_limit"] > 0
+    ratios = loaded["ratios"]
+    assert ratios["robots"] == 1  # no 1024-robot row in this plan: the largest size stands in
+    assert ratios["vs_cmujoco_limit"] == pytest.approx(row["fraction_of_cmujoco_limit"])
+
+
+def test_profile_parts(result):
+    prof = result[1]["profile"]
+    assert set(prof["parts"]) == set(TINY.profile_only)
+    for part in prof["parts"].values():
+        assert part["ms_per_step"] >= 0 and part["label"]
+        assert part["share_of_batch_step"] is None  # batch_step not in this plan
+
+
+def test_markdown_tables(result):
+    md = result[2]
+    assert "| MJX reach env, 1 robot (base) |" in md
+    assert "C MuJoCo limit" in md and "Ratios at 1 robot:" in md
+    assert "IK + rate limit" in md
+    assert ("PyBullet KukaGymEnv, 1 process" in md) or (bench.SKIPPED_PYBULLET in md)
+
+
+def test_scenario_for_sizes():
+    assert bench.scenario_for(1).name == "base"
+    assert bench.scenario_for(1024).name == "IV25"
+    assert bench.scenario_for(1024).num_robots == 1024
