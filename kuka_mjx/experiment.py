@@ -20,6 +20,7 @@ import csv
 import dataclasses
 import datetime
 import functools
+import hashlib
 import importlib.metadata
 import json
 import os
@@ -85,14 +86,54 @@ def load_resumable(run_dir: Path) -> TrainConfig:
         config = config_from_json(run_dir)
     except (ValueError, TypeError, KeyError) as e:
         raise RunError(f"{run_dir}/config.json is corrupt: {e}") from e
-    if _checkpoints(run_dir).latest_step() is None:
-        raise RunError(f"{run_dir} has no complete checkpoint to resume from")
+    _verified_step(run_dir, _checkpoints(run_dir))
     return config
 
 
 def _checkpoints(run_dir: Path) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+
+
+def _digest(step_dir: Path) -> dict[str, str]:
+    return {
+        str(f.relative_to(step_dir)): hashlib.sha256(f.read_bytes()).hexdigest()
+        for f in sorted(step_dir.rglob("*"))
+        if f.is_file()
+    }
+
+
+def _write_digest(run_dir: Path, step: int, mgr: ocp.CheckpointManager) -> None:
+    """Record the checkpoint's file hashes, so a damaged one is caught before orbax reads it."""
+    folder = run_dir / "checkpoint_digests"
+    folder.mkdir(exist_ok=True)
+    tmp = folder / f"{step}.json.tmp"
+    tmp.write_text(json.dumps(_digest(run_dir / "checkpoints" / str(step)), indent=1))
+    tmp.replace(folder / f"{step}.json")
+    kept = {f"{s}.json" for s in mgr.all_steps()}
+    for old in folder.glob("*.json"):
+        if old.name not in kept:  # its checkpoint was rotated out by max_to_keep
+            old.unlink()
+
+
+def _verified_step(run_dir: Path, mgr: ocp.CheckpointManager) -> int:
+    """The newest checkpoint whose files match the digest written when it was saved.
+
+    A checkpoint without a digest was cut off between orbax's atomic save and the digest
+    (a SIGKILL at that instant): the previous one is used. A digest that does not match
+    means the files were damaged afterwards: that is an error, never silently skipped.
+    """
+    for step in sorted(mgr.all_steps(), reverse=True):
+        record = run_dir / "checkpoint_digests" / f"{step}.json"
+        if not record.is_file():
+            continue
+        if json.loads(record.read_text()) != _digest(run_dir / "checkpoints" / str(step)):
+            raise RunError(
+                f"checkpoint {step} in {run_dir} is corrupt (its files changed since it was saved); "
+                f"delete {run_dir / 'checkpoints' / str(step)} to resume from an older one"
+            )
+        return step
+    raise RunError(f"{run_dir} has no complete checkpoint to resume from")
 
 
 def _saveable(ts: TrainState) -> dict[str, Any]:
@@ -264,11 +305,14 @@ def train_runs(
         abstract = jax.eval_shape(algo.init, keys[0], _index(perts, 0))
         restored = []
         for r, mgr in zip(runs, managers):
-            step = mgr.latest_step()
+            step = _verified_step(r.path, mgr)
             try:
                 restored.append(_restore(mgr, step, abstract))
-            except Exception as e:  # orbax raises many types for a damaged checkpoint
-                raise RunError(f"checkpoint {step} in {r.path} cannot be restored: {e}") from e
+            except Exception as e:  # orbax raises many types for a checkpoint it cannot read
+                reason = str(e).splitlines()[0][:160]
+                raise RunError(
+                    f"checkpoint {step} in {r.path} cannot be restored ({type(e).__name__}: {reason})"
+                ) from e
         if len({int(t.env_steps) for t in restored}) != 1:
             raise RunError("runs resumed together must be at the same step")
         ts = jax.tree.map(lambda *xs: jnp.stack(xs), *restored)
@@ -285,8 +329,9 @@ def train_runs(
             if mgr.latest_step() == int(ts.updates[i]):
                 continue
             mgr.save(int(ts.updates[i]), args=ocp.args.StandardSave(_saveable(_index(ts, i))), force=True)
-        for mgr in managers:
+        for r, mgr, step in zip(runs, managers, ts.updates):
             mgr.wait_until_finished()
+            _write_digest(r.path, int(step), mgr)
 
     evals_done = len(runs[0].rows)
     wall_base = float(_last_wall(runs[0].path)) if resume else 0.0

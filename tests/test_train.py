@@ -164,7 +164,7 @@ def test_resume_errors(tiny_run, tmp_path):
             f.write_bytes(b"\0" * 16)  # damage the array data, keep the metadata
     before = _snapshot(corrupt)
     result = train_cli("--resume", str(corrupt))
-    assert result.returncode == 2 and "cannot be restored" in result.stderr
+    assert result.returncode == 2 and "is corrupt" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert _snapshot(corrupt) == before
 
