@@ -63,10 +63,7 @@ _OPTION_FIELDS = {
 
 def build_config(args: argparse.Namespace):  # -> TrainConfig
     """The run's config from preset + options, validated; raises ValueError."""
-    from kuka_mjx.ppo import PRESETS, TrainConfig
-
-    given = {field: getattr(args, opt) for opt, field in _OPTION_FIELDS.items() if getattr(args, opt) is not None}
-    config = dataclasses.replace(TrainConfig(), **{**PRESETS[args.preset or "paper"], **given})
+    config = cli.config_from_options(args, _OPTION_FIELDS, args.preset)
     if config.total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {config.total_steps}")
     if config.eval_every <= 0 or config.eval_episodes <= 0 or config.max_episode_steps <= 0:

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from typing import NoReturn
+import dataclasses
+from typing import Any, NoReturn
 
 
 class Parser(argparse.ArgumentParser):
@@ -22,3 +23,14 @@ def steps(text: str) -> int:
     if value != int(value):
         raise argparse.ArgumentTypeError(f"not a whole number of steps: {text!r}")
     return int(value)
+
+
+def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset: str | None) -> Any:
+    """A TrainConfig from `preset` and the options that were given (None = not given).
+
+    `fields` maps option names to TrainConfig fields; given options beat the preset.
+    """
+    from kuka_mjx.ppo import PRESETS, TrainConfig
+
+    given = {field: getattr(args, opt) for opt, field in fields.items() if getattr(args, opt) is not None}
+    return dataclasses.replace(TrainConfig(), **{**PRESETS[preset or "paper"], **given})

@@ -14,7 +14,6 @@ kuka_mjx/sweep.py). Then `python -m sweeps.report DIR` writes the report.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -79,10 +78,7 @@ _OPTION_FIELDS = {
 
 def base_config(args: argparse.Namespace):  # -> TrainConfig
     """The config every run shares: preset + given options (scenario and seed set per run)."""
-    from kuka_mjx.ppo import PRESETS, TrainConfig
-
-    given = {field: getattr(args, opt) for opt, field in _OPTION_FIELDS.items() if getattr(args, opt) is not None}
-    return dataclasses.replace(TrainConfig(), **{**PRESETS[args.preset], **given})  # options beat the preset
+    return cli.config_from_options(args, _OPTION_FIELDS, args.preset)
 
 
 def main(argv: list[str] | None = None) -> int:
