@@ -49,6 +49,7 @@ class TrainConfig:
     learning_rate: float = 1e-4
     adaptive_kl: bool = True  # Brax's ADAPTIVE_KL schedule, nearest to the paper's KL target
     desired_kl: float = 0.01
+    max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
     discounting: float = 0.995
     gae_lambda: float = 0.95
     clipping_epsilon: float = 0.2
@@ -259,7 +260,7 @@ class PPO:
         (_, metrics), grads = self._loss_and_grad(params, normalizer, data, key)
         if self.config.adaptive_kl:
             opt_state, lr = ppo_optimizer.adaptive_kl_learning_rate(
-                opt_state, metrics["kl_mean"], self.config.desired_kl
+                opt_state, metrics["kl_mean"], self.config.desired_kl, max_learning_rate=self.config.max_learning_rate
             )
             metrics["learning_rate"] = lr
         updates, opt_state = self.optimizer.update(grads, opt_state)
