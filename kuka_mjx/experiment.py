@@ -147,6 +147,17 @@ def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState) -> Tra
     return treedef.unflatten([saved.get(str(i), jnp.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)])
 
 
+def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
+    """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
+    mgr = _checkpoints(run_dir)
+    step = _verified_step(run_dir, mgr)
+    abstract = jax.eval_shape(algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked())
+    try:
+        return _restore(mgr, step, abstract)
+    except Exception as e:  # orbax raises many types for a checkpoint it cannot read
+        raise RunError(f"checkpoint {step} in {run_dir} cannot be restored ({type(e).__name__})") from e
+
+
 def _index(tree: Any, i: int) -> Any:
     return jax.tree.map(lambda x: x[i], tree)
 

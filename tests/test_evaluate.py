@@ -1,0 +1,65 @@
+"""kuka_mjx.evaluate: a trained run re-evaluated from its checkpoint, and its CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from kuka_mjx import evaluate, experiment
+from kuka_mjx.ppo import PPO
+
+
+def test_restored_state_reproduces_the_last_evaluation(tiny_run, tiny_config):
+    """Restore + PPO.evaluate with training's own key gives the run's last metrics.csv row."""
+    run_dir, _ = tiny_run
+    algo = PPO(tiny_config)
+    ts = experiment.restore_latest(run_dir, algo, tiny_config)
+    key = jax.random.fold_in(jax.random.PRNGKey(tiny_config.seed), ts.updates)
+    out = jax.device_get(jax.jit(algo.evaluate)(ts, key))
+    last = list(csv.DictReader((run_dir / "metrics.csv").open()))[-1]
+    assert int(last["env_steps"]) == int(ts.env_steps)
+    for field in ("all_score", "all_success", "clean_length", "perturbed_score"):
+        assert float(last[field]) == pytest.approx(float(out[field]), rel=1e-5, abs=1e-6), field
+
+
+def test_cli_reports_each_group_with_its_episode_count(tiny_run, tmp_path):
+    run_dir, _ = tiny_run
+    out = tmp_path / "eval.json"
+    cmd = [sys.executable, "-m", "kuka_mjx.evaluate", str(run_dir), "--episodes", "3", "--json", str(out)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(out.read_text())
+    # IF2 on 4 robots: 2 clean and 2 perturbed, 3 episodes each
+    assert (row["all"]["episodes"], row["clean"]["episodes"], row["perturbed"]["episodes"]) == (12, 6, 6)
+    for g in ("all", "clean", "perturbed"):
+        assert 0.0 <= row[g]["success"] <= 1.0
+        assert row[g]["length"] > 0
+    all_, clean, pert = row["all"], row["clean"], row["perturbed"]
+    assert all_["score"] == pytest.approx((clean["score"] + pert["score"]) / 2, rel=1e-4)
+    assert str(run_dir) in proc.stdout and "n=12" in proc.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["{missing}"], "is not a directory"),
+        (["{run}", "--episodes", "0"], "--episodes must be >= 1"),
+        (["{empty}"], "is not a run directory"),
+        (["{run}", "--json", "{missing}/x.json"], "cannot write"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message):
+    run_dir, _ = tiny_run
+    (tmp_path / "empty").mkdir()
+    names = {"run": run_dir, "missing": tmp_path / "nope", "empty": tmp_path / "empty"}
+    argv = [a.format(**names) for a in args]
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err
