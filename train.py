@@ -39,7 +39,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
     )
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
-    p.add_argument("--preset", choices=sorted(PRESETS), help="hyperparameter preset (default paper)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="hyperparameters: default, paper (the paper's (40, 20) networks) or fast (2M steps) (default default)",
+    )
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
     p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")

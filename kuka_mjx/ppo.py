@@ -35,7 +35,8 @@ ACTIVATIONS = {"tanh": linen.tanh, "relu": linen.relu, "swish": linen.swish}
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """One training run. Defaults: the paper's released configuration where Brax allows."""
+    """One training run. Defaults: the paper's released configuration where Brax allows,
+    except the network width (the `paper` preset restores it; README, "Learning")."""
 
     scenario: str = "IV25"
     robots: int = 30
@@ -60,8 +61,10 @@ class TrainConfig:
     unrolls_per_update: int = 8  # sequences per robot per update
     num_minibatches: int = 4
     update_epochs: int = 4
-    policy_hidden: tuple[int, ...] = (40, 20)
-    value_hidden: tuple[int, ...] = (40, 20)
+    # Wider than the paper's (40, 20), which ended at 88-100 % success on `base` here, and
+    # (64, 64) without the KL anneal at 88-100 % (README, "Learning").
+    policy_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
     init_log_std: float = -1.0
     # Scale of the policy's output layer at init: near zero, so the first policy does not
@@ -103,11 +106,14 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    # Tuned on `base`: the same algorithm, half the budget, which already reaches ~96 %
-    # success there (README, "Learning"); a faster look, not the paper's protocol.
+    "default": {},
+    # Every hyperparameter the paper gives, its (40, 20) networks included.
+    "paper": {"policy_hidden": (40, 20), "value_hidden": (40, 20)},
+    # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
+    # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
 }
+DEFAULT_PRESET = "default"
 
 
 @flax.struct.dataclass

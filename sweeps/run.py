@@ -29,7 +29,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
     p.add_argument("--steps", type=cli.steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
-    p.add_argument("--preset", choices=sorted(PRESETS), default="paper", help="hyperparameter preset (default paper)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default="default",
+        help="hyperparameter preset, as train.py's (default default)",
+    )
     p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")

@@ -58,10 +58,12 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def _tolerance(field: str, row: dict[str, str], first: bool) -> dict[str, float]:
+    # A score's std is a difference of large sums, so float rounding (batched vs one-by-one
+    # reduction order) shows in it first: 1.6e-4 relative after two updates of (64, 64) nets.
+    if field.endswith("_score_std"):
+        return {"rel": 1e-3, "abs": 2e-3 * max(abs(float(row[field.removesuffix("_std")])), 1.0)}
     if first:
         return {"rel": 1e-4, "abs": 1e-6}
-    if field.endswith("_score_std"):
-        return {"abs": 2e-3 * max(abs(float(row[field.removesuffix("_std")])), 1.0)}
     return {"rel": 5e-2 if field in TRAINING_STATS else 1e-3, "abs": 1e-6}
 
 

@@ -170,3 +170,19 @@ def test_resume_errors(tiny_run, tmp_path):
 
     mismatch = train_cli("--resume", str(out), "--scenario", "OF5")
     assert mismatch.returncode == 2 and "does not match" in mismatch.stderr
+
+
+@pytest.mark.parametrize("preset", ["default", "paper", "fast"])
+def test_presets_apply_and_options_beat_them(preset):
+    import train
+    from kuka_mjx.ppo import PRESETS, TrainConfig
+
+    config = train.build_config(train.parse_args(["--preset", preset, "--seed", "7"]))
+    for field, value in PRESETS[preset].items():
+        assert getattr(config, field) == value
+    assert config.seed == 7
+    untouched = {f for f in TrainConfig.__dataclass_fields__ if f not in PRESETS[preset] and f != "seed"}
+    assert all(getattr(config, f) == getattr(TrainConfig(), f) for f in untouched)
+    given = train.build_config(train.parse_args(["--preset", preset, "--steps", "1e5"]))
+    assert given.total_steps == 100_000
+    assert train.build_config(train.parse_args([])) == train.build_config(train.parse_args(["--preset", "default"]))
