@@ -24,9 +24,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import cli
+import jax
 
-GROUPS = ("all", "clean", "perturbed")
+from kuka_mjx import cli, experiment
+from kuka_mjx.experiment import GROUPS, RunError
+from kuka_mjx.ppo import PPO
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -42,15 +44,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[str, Any]]:
     """Evaluate each run's newest checkpoint; one dict of group metrics per run."""
-    import jax
-
-    from kuka_mjx import experiment
-    from kuka_mjx.ppo import PPO
-
     configs = [experiment.load_resumable(d) for d in run_dirs]
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
-        raise experiment.RunError("runs evaluated together must share one configuration (all but scenario and seed)")
+        raise RunError("runs evaluated together must share one configuration (all but scenario and seed)")
     algo = PPO(dataclasses.replace(configs[0], eval_episodes=episodes))
     evaluate = jax.jit(algo.evaluate)
     results = []
@@ -62,7 +59,7 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
         sizes = {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
         for g in GROUPS:
             n = sizes[g] * episodes
-            p = float(out[f"{g}_success"])
+            p = float(out[f"{g}_success"])  # nan for a group without robots
             row[g] = {
                 "episodes": n,
                 "success": p,
@@ -70,8 +67,6 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
                 "score": float(out[f"{g}_score"]),
                 "length": float(out[f"{g}_length"]),
             }
-            if not n:
-                row[g] = {k: (n if k == "episodes" else float("nan")) for k in row[g]}
         results.append(row)
     return results
 
@@ -88,8 +83,6 @@ def format_row(row: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    from kuka_mjx.experiment import RunError
-
     try:
         if args.episodes < 1:
             raise RunError(f"--episodes must be >= 1, got {args.episodes}")

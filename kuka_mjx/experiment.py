@@ -147,15 +147,20 @@ def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState) -> Tra
     return treedef.unflatten([saved.get(str(i), jnp.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)])
 
 
-def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
-    """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
-    mgr = _checkpoints(run_dir)
+def _restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainState) -> TrainState:
+    """The newest checkpoint whose digest matches, or a RunError saying why there is none."""
     step = _verified_step(run_dir, mgr)
-    abstract = jax.eval_shape(algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked())
     try:
         return _restore(mgr, step, abstract)
     except Exception as e:  # orbax raises many types for a checkpoint it cannot read
-        raise RunError(f"checkpoint {step} in {run_dir} cannot be restored ({type(e).__name__})") from e
+        reason = str(e).splitlines()[0][:160]
+        raise RunError(f"checkpoint {step} in {run_dir} cannot be restored ({type(e).__name__}: {reason})") from e
+
+
+def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
+    """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
+    abstract = jax.eval_shape(algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked())
+    return _restore_newest(run_dir, _checkpoints(run_dir), abstract)
 
 
 def _index(tree: Any, i: int) -> Any:
@@ -314,16 +319,7 @@ def train_runs(
     t_start = time.perf_counter()
     if resume:
         abstract = jax.eval_shape(algo.init, keys[0], _index(perts, 0))
-        restored = []
-        for r, mgr in zip(runs, managers):
-            step = _verified_step(r.path, mgr)
-            try:
-                restored.append(_restore(mgr, step, abstract))
-            except Exception as e:  # orbax raises many types for a checkpoint it cannot read
-                reason = str(e).splitlines()[0][:160]
-                raise RunError(
-                    f"checkpoint {step} in {r.path} cannot be restored ({type(e).__name__}: {reason})"
-                ) from e
+        restored = [_restore_newest(r.path, mgr, abstract) for r, mgr in zip(runs, managers)]
         if len({int(t.env_steps) for t in restored}) != 1:
             raise RunError("runs resumed together must be at the same step")
         ts = jax.tree.map(lambda *xs: jnp.stack(xs), *restored)

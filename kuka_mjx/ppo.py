@@ -61,8 +61,8 @@ class TrainConfig:
     unrolls_per_update: int = 8  # sequences per robot per update
     num_minibatches: int = 4
     update_epochs: int = 4
-    # Wider than the paper's (40, 20), which ended at 88-100 % success on `base` here, and
-    # (64, 64) without the KL anneal at 88-100 % (README, "Learning").
+    # Wider than the paper's (40, 20) (`--preset paper`): on `base`, six seeds of those ended
+    # at 0.77 mean success, one never learning; (64, 64) at 0.95 (README, "Learning").
     policy_hidden: tuple[int, ...] = (64, 64)
     value_hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
