@@ -80,10 +80,11 @@ def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tm
 
 
 def _wait_for_checkpoint(run: Path, proc: subprocess.Popen, timeout: float = 600) -> None:
+    """Wait for the first *complete* checkpoint: its digest is written after orbax's save, so a
+    step folder alone may still be cut off by a kill (and then there is nothing to resume)."""
     start = time.time()
     while time.time() - start < timeout:
-        ckpt = run / "checkpoints"
-        if ckpt.is_dir() and any(p.name.isdigit() for p in ckpt.iterdir()):
+        if any((run / "checkpoint_digests").glob("*.json")):
             return
         if proc.poll() is not None:
             raise AssertionError(f"train.py ended early: {proc.stderr.read() if proc.stderr else ''}")
