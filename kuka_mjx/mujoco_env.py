@@ -9,10 +9,10 @@ it equals `mujoco.mj_jacSite` (tests/test_parity.py checks this), and calling it
 a single IK implementation.
 
 A robot's perturbation is the one `perturbations.scenario(name, robots).stacked()` gives
-robot `robot`, converted to numpy; its IV/OV noise is drawn from the env's numpy
-Generator (MJX draws it from jax keys, so noisy episodes are statistically, not bitwise,
-the same). Noise is drawn every step even for a clean robot, so a clean and a perturbed
-env seeded alike see the same block poses.
+robot `robot`, converted to numpy, applied by the same `Perturbation` methods as in MJX;
+its IV/OV noise is drawn from the env's numpy Generator (MJX draws it from jax keys, so
+noisy episodes are statistically, not bitwise, the same). Noise is drawn every step even
+for a clean robot, so a clean and a perturbed env seeded alike see the same block poses.
 
 Parity with MJX (tests/test_parity.py). The physics step is C MuJoCo's `mj_step2` then
 `mj_step1`, the order ReachEnv._physics_step uses, so `data` kinematics always match
@@ -150,7 +150,7 @@ class MujocoReach:
         """One control step: command -> IK -> physics -> observation, reward, done."""
         cfg, m, d, p = self.config, self.model, self.data, self.perturbation
         dxyz, dyaw = displacement(cfg, np.asarray(action, np.float64), np)
-        dxyz = dxyz + p.act_offset + self.rng.uniform(p.act_noise_low, p.act_noise_high)
+        dxyz = p.corrupt_displacement(dxyz, self.rng)
         self.target, target_yaw = advance_target(cfg, self.target, self.target_yaw, dxyz, dyaw, np)
         self.target_yaw = float(target_yaw)
         n = self.ids.nq_arm
@@ -171,6 +171,5 @@ class MujocoReach:
         return self._observe(), float(reward), success or truncated, info
 
     def _observe(self) -> np.ndarray:
-        p = self.perturbation
         obs = observe(self.ids.read(self.data), self.block_pos, self.block_yaw, np)
-        return obs + p.obs_offset + self.rng.uniform(p.obs_noise_low, p.obs_noise_high)
+        return self.perturbation.corrupt_observation(obs, self.rng)

@@ -41,13 +41,23 @@ class Perturbation:
     act_noise_low: jax.Array  # (3,)
     act_noise_high: jax.Array  # (3,)
 
-    def corrupt_observation(self, obs: jax.Array, rng: jax.Array) -> jax.Array:
-        noise = jax.random.uniform(rng, obs.shape, minval=self.obs_noise_low, maxval=self.obs_noise_high)
-        return obs + self.obs_offset + noise
+    def corrupt_observation(self, obs: Array, rng: Rng) -> Array:
+        return obs + self.obs_offset + _uniform(rng, np.shape(obs), self.obs_noise_low, self.obs_noise_high)
 
-    def corrupt_displacement(self, dxyz: jax.Array, rng: jax.Array) -> jax.Array:
-        noise = jax.random.uniform(rng, dxyz.shape, minval=self.act_noise_low, maxval=self.act_noise_high)
-        return dxyz + self.act_offset + noise
+    def corrupt_displacement(self, dxyz: Array, rng: Rng) -> Array:
+        return dxyz + self.act_offset + _uniform(rng, np.shape(dxyz), self.act_noise_low, self.act_noise_high)
+
+
+# The same errors serve the MJX task (jax arrays, a PRNG key) and the plain-MuJoCo env
+# (numpy leaves, a numpy Generator), so the formula lives here once.
+Array = jax.Array | np.ndarray
+Rng = jax.Array | np.random.Generator
+
+
+def _uniform(rng: Rng, shape: tuple[int, ...], low: Array, high: Array) -> Array:
+    if isinstance(rng, np.random.Generator):
+        return rng.uniform(low, high, size=shape)
+    return jax.random.uniform(rng, shape, minval=low, maxval=high)
 
 
 def clean() -> Perturbation:
