@@ -214,15 +214,20 @@ class _RunFiles:
         with open(self.path / "timing.csv", "a", newline="") as f:
             csv.writer(f).writerow([row["env_steps"], f"{wall_s:.2f}", f"{steps_per_s:.0f}"])
         self.rows.append(row)
-        _tensorboard(self.path, row)
+        perturbed = self.config.make_scenario().perturbed_mask
+        empty = {g for g, n in (("clean", (~perturbed).sum()), ("perturbed", perturbed.sum())) if n == 0}
+        _tensorboard(self.path, row, skip=empty)
 
 
-def _tensorboard(path: Path, row: dict[str, Any]) -> None:
+def _tensorboard(path: Path, row: dict[str, Any], skip: set[str]) -> None:
+    """Append the row to the run's TensorBoard events, leaving out the groups in `skip`: a group
+    without robots (base has no perturbed ones) has only nan, which metrics.csv keeps."""
     from tensorboardX import SummaryWriter
 
     with SummaryWriter(str(path / "tb")) as w:
         for k in EVAL_FIELDS + TRAIN_FIELDS:
-            w.add_scalar(k, float(row[k]), int(row["env_steps"]))
+            if k.split("_")[0] not in skip:
+                w.add_scalar(k, float(row[k]), int(row["env_steps"]))
 
 
 def plot_curves(run_dir: Path, title: str | None = None) -> Path:

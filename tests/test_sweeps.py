@@ -127,6 +127,33 @@ def test_sweep_writes_every_run_in_train_layout_with_progress(tiny_sweep):
     assert "runs done 4/4" in stdout and "env-steps/s" in stdout and "ETA" in stdout
 
 
+def _tensorboard_scalars(run: Path) -> dict[str, list[float]]:
+    """Every scalar in a run's TensorBoard events, by tag (records: u64 length, u32 crc, data, u32 crc)."""
+    from tensorboardX.proto import event_pb2
+
+    scalars: dict[str, list[float]] = {}
+    for f in sorted((run / "tb").rglob("events.*")):
+        data, i = f.read_bytes(), 0
+        while i < len(data):
+            n = int.from_bytes(data[i : i + 8], "little")
+            for v in event_pb2.Event.FromString(data[i + 12 : i + 12 + n]).summary.value:
+                scalars.setdefault(v.tag, []).append(v.simple_value)
+            i += 16 + n
+    return scalars
+
+
+def test_tensorboard_has_every_evaluation_and_no_empty_group(tiny_sweep):
+    out, _ = tiny_sweep
+    base, perturbed = _tensorboard_scalars(out / "base-s0"), _tensorboard_scalars(out / "OF2-s0")
+    assert not [t for t in base if t.startswith("perturbed_")]  # base has no perturbed robots: nan, left out
+    assert set(base) == {t for t in perturbed if not t.startswith("perturbed_")}
+    assert "perturbed_success" in perturbed and "clean_success" in base
+    for tag, values in base.items():
+        assert len(values) == 3 and all(math.isfinite(v) for v in values), tag
+    rows = read_rows(out / "OF2-s0")
+    assert perturbed["perturbed_success"] == pytest.approx([float(r["perturbed_success"]) for r in rows])
+
+
 def test_batched_sweep_equals_runs_one_by_one(tiny_sweep, one_by_one):
     out, _ = tiny_sweep
     for name in NAMES:
