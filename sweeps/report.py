@@ -6,6 +6,9 @@ Reads every complete run directory (config.json, metrics.csv, final.json) under 
 and writes there REPORT.md, fig2_score.png / fig2_success.png (base + IF/IV/OF/OV x 5/15/25,
 laid out like the paper's Fig. 2), fig3_score.png / fig3_success.png (the four extra cases
 of Fig. 3) and, when other scenarios were run, other_score.png / other_success.png.
+If RESULTS_DIR/evaluations.json holds re-evaluations of the final policies on many more
+episodes (`python -m kuka_mjx.evaluate RESULTS_DIR/*/ --json RESULTS_DIR/evaluations.json`),
+the report adds their table; the verdicts still read only the training evaluations.
 
 Every claim of the paper's "Simulation Results" is checked by one fixed rule (VERDICT_RULE,
 written into the report before any number) applied in code: a claim is split into parts,
@@ -18,6 +21,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import json
 import math
 import sys
 from collections.abc import Callable, Sequence
@@ -90,6 +94,30 @@ def load_runs(results: Path) -> list[RunData]:
         metrics = {k: np.array([float(r[k]) for r in rows]) for k in experiment.METRIC_FIELDS}
         runs.append(RunData(d.name, experiment.config_from_json(d), experiment.is_complete(d), metrics))
     return runs
+
+
+class ReportError(Exception):
+    """A results directory whose files cannot be read as asked."""
+
+
+EVALUATIONS = "evaluations.json"  # kuka_mjx.evaluate --json output, optional
+
+
+def load_evaluations(results: Path, runs: Sequence[RunData]) -> dict[str, dict]:
+    """`kuka_mjx.evaluate` rows by run name, for the runs whose final checkpoint they evaluated.
+
+    A row of another step count (the run was resumed or retrained since) is left out.
+    """
+    path = results / EVALUATIONS
+    if not path.is_file():
+        return {}
+    try:
+        rows = json.loads(path.read_text())
+        by_name = {Path(r["run"]).name: r for r in rows}
+        final = {r.name: int(r.steps[-1]) for r in runs if r.complete}
+        return {n: r for n, r in by_name.items() if final.get(n) == int(r["env_steps"])}
+    except (ValueError, TypeError, KeyError) as e:
+        raise ReportError(f"{path} is not kuka_mjx.evaluate --json output ({type(e).__name__}: {e})") from e
 
 
 # -- per-scenario summary -------------------------------------------------------------------
@@ -448,10 +476,45 @@ def render(results: Path) -> str:
             f"| {_pm(s.final_score, '.0f')} | {_to_90(s)} | {np.mean(s.last_score_std):.1f} "
             f"| {np.mean(s.last_success_std):.3f} | {int(s.converged.sum())}/{s.n} |"
         )
+    out += _evaluations_section(sums, load_evaluations(results, runs))
     out += ["", "## Figures", ""]
     for p in figures:
         out += [f"![{p.stem}]({p.name})", ""]
     return "\n".join(out)
+
+
+def _evaluations_section(sums: dict[str, Summary], evals: dict[str, dict]) -> list[str]:
+    if not evals:
+        return []
+    episodes = sorted({int(r["episodes_per_robot"]) for r in evals.values()})
+    worst_se = max(r["all"]["success_se"] for r in evals.values())
+    out = [
+        "",
+        "## Final policies re-evaluated",
+        "",
+        f"Each run's final checkpoint evaluated by `python -m kuka_mjx.evaluate` on "
+        f"{', '.join(map(str, episodes))} fresh episodes per robot instead of the training evaluations' "
+        f"few (largest binomial standard error of a run's `all` success: ±{worst_se:.3f}). Mean ± std over "
+        "the seeds re-evaluated, then each seed's `all` success. The verdicts above do not use this table.",
+        "",
+        "| scenario | seeds | success (all) | clean | perturbed | per seed (all) |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    missing = []
+    for s in sums.values():
+        rows = [evals[r.name] for r in s.runs if r.name in evals]
+        missing += [r.name for r in s.runs if r.name not in evals]
+        if not rows:
+            continue
+        group = {g: np.array([r[g]["success"] for r in rows], float) for g in experiment.GROUPS}
+        pert = _pm(group["perturbed"]) if np.isfinite(group["perturbed"]).all() else "—"
+        per_seed = ", ".join(f"{x:.2f}" for x in group["all"])
+        out.append(
+            f"| {s.scenario} | {len(rows)} | {_pm(group['all'])} | {_pm(group['clean'])} | {pert} | {per_seed} |"
+        )
+    if missing:
+        out += ["", f"Not re-evaluated at their final step: {', '.join(missing)}."]
+    return out
 
 
 def write_report(results: Path) -> Path:
@@ -469,7 +532,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"{args.results} is not a directory")
     if not any(r.complete for r in load_runs(args.results)):
         p.error(f"{args.results} holds no complete run (a directory with config.json, metrics.csv, final.json)")
-    path = write_report(args.results)
+    try:
+        path = write_report(args.results)
+    except ReportError as e:
+        p.error(str(e))
     print(f"wrote {path}")
     return 0
 

@@ -406,3 +406,39 @@ def test_report_cli_bad_input(tmp_path):
     with pytest.raises(SystemExit) as e:
         report.main([str(tmp_path)])  # exists, but no complete run
     assert e.value.code == 2
+
+
+def _evaluation(run: str, steps: int, success: dict[str, float]) -> dict:
+    """A row as kuka_mjx.evaluate --json writes it (20 episodes per robot, 30 robots)."""
+    row = {"run": f"results/{run}", "env_steps": steps, "episodes_per_robot": 20}
+    for g, p in success.items():
+        n = 600 if g == "all" else 300
+        row[g] = {"episodes": n, "success": p, "success_se": math.sqrt(p * (1 - p) / n), "score": 0.0, "length": 1.0}
+    return row
+
+
+def test_report_adds_re_evaluations_of_final_policies(tmp_path):
+    for k in (0, 1):
+        write_run(tmp_path, "base", k, RAMP)
+        write_run(tmp_path, "IF15", k, FAIL)
+    final = EVALS * 100_000
+    rows = [
+        _evaluation("base-s0", final, {"all": 0.95, "clean": 0.95, "perturbed": math.nan}),
+        _evaluation("base-s1", final, {"all": 0.85, "clean": 0.85, "perturbed": math.nan}),
+        _evaluation("IF15-s0", final, {"all": 0.5, "clean": 0.6, "perturbed": 0.4}),
+        _evaluation("IF15-s1", final - 100_000, {"all": 0.9, "clean": 0.9, "perturbed": 0.9}),  # stale
+    ]
+    (tmp_path / report.EVALUATIONS).write_text(json.dumps(rows))
+    before = verdicts(tmp_path)
+    assert report.main([str(tmp_path)]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    section = text[text.index("## Final policies re-evaluated") : text.index("## Figures")]
+    assert "20 fresh episodes per robot" in section and "±0.020" in section  # sqrt(.5 * .5 / 600)
+    assert "| base | 2 | 0.90 ± 0.05 | 0.90 ± 0.05 | — | 0.95, 0.85 |" in section
+    assert "| IF15 | 1 | 0.50 ± 0.00 | 0.60 ± 0.00 | 0.40 ± 0.00 | 0.50 |" in section
+    assert "Not re-evaluated at their final step: IF15-s1." in section
+    assert verdicts(tmp_path) == before  # the verdicts read only the training evaluations
+    (tmp_path / report.EVALUATIONS).write_text("{not json")
+    with pytest.raises(SystemExit) as e:
+        report.main([str(tmp_path)])
+    assert e.value.code == 2
