@@ -55,8 +55,7 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
         ts = experiment.restore_latest(run_dir, algo, config)
         out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed)))
         row: dict[str, Any] = {"run": str(run_dir), "env_steps": int(ts.env_steps), "episodes_per_robot": episodes}
-        perturbed = int(config.make_scenario().perturbed_mask.sum())
-        sizes = {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
+        sizes = experiment.group_sizes(config)
         for g in GROUPS:
             n = sizes[g] * episodes
             p = float(out[f"{g}_success"])  # nan for a group without robots

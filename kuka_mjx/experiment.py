@@ -46,6 +46,12 @@ METRIC_FIELDS = ("env_steps", "updates") + EVAL_FIELDS + TRAIN_FIELDS
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "orbax-checkpoint", "numpy")
 
 
+def group_sizes(config: TrainConfig) -> dict[str, int]:
+    """How many robots each reporting group of `config`'s scenario has (0: its metrics are nan)."""
+    perturbed = int(config.make_scenario().perturbed_mask.sum())
+    return {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
+
+
 class RunError(Exception):
     """A run directory that cannot be used as asked (exists, no checkpoint, mismatch)."""
 
@@ -214,9 +220,7 @@ class _RunFiles:
         with open(self.path / "timing.csv", "a", newline="") as f:
             csv.writer(f).writerow([row["env_steps"], f"{wall_s:.2f}", f"{steps_per_s:.0f}"])
         self.rows.append(row)
-        perturbed = self.config.make_scenario().perturbed_mask
-        empty = {g for g, n in (("clean", (~perturbed).sum()), ("perturbed", perturbed.sum())) if n == 0}
-        _tensorboard(self.path, row, skip=empty)
+        _tensorboard(self.path, row, skip={g for g, n in group_sizes(self.config).items() if n == 0})
 
 
 def _tensorboard(path: Path, row: dict[str, Any], skip: set[str]) -> None:
@@ -240,8 +244,7 @@ def plot_curves(run_dir: Path, title: str | None = None) -> Path:
     with open(run_dir / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
     config = config_from_json(run_dir)
-    scenario = config.make_scenario()
-    n_pert = int(scenario.perturbed_mask.sum())
+    sizes = group_sizes(config)
     steps = np.array([float(r["env_steps"]) for r in rows])
     fig, (ax_s, ax_r) = plt.subplots(1, 2, figsize=(10, 3.6))
     for group, color in (("clean", "tab:blue"), ("perturbed", "tab:red")):
@@ -249,13 +252,13 @@ def plot_curves(run_dir: Path, title: str | None = None) -> Path:
         if not np.isfinite(mean).any():
             continue
         std = np.array([float(r[f"{group}_score_std"]) for r in rows])
-        count = n_pert if group == "perturbed" else config.robots - n_pert
-        ax_s.plot(steps, mean, color=color, label=f"{group} ({count} robots)")
+        ax_s.plot(steps, mean, color=color, label=f"{group} ({sizes[group]} robots)")
         ax_s.fill_between(steps, mean - std, mean + std, color=color, alpha=0.2)
         ax_r.plot(steps, [float(r[f"{group}_success"]) for r in rows], color=color, label=group)
     ax_s.set(xlabel="environment steps", ylabel="episode score (mean ± std)")
     ax_r.set(xlabel="environment steps", ylabel="success rate", ylim=(-0.02, 1.02))
     ax_s.legend(loc="lower right", fontsize=8)
+    n_pert = sizes["perturbed"]
     fig.suptitle(title or f"{config.scenario}: {n_pert} of {config.robots} robots perturbed (seed {config.seed})")
     fig.tight_layout()
     out = run_dir / "curves.png"
