@@ -21,7 +21,7 @@ from kuka_mjx import cli
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from kuka_mjx.ppo import PRESETS
+    from kuka_mjx.ppo import DEFAULT_PRESET, PRESETS
     from kuka_mjx.sweep import BACKENDS
 
     p = cli.Parser(prog="sweeps.run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -32,8 +32,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        default="default",
-        help="hyperparameter preset, as train.py's (default default)",
+        default=DEFAULT_PRESET,
+        help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
     )
     p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
