@@ -30,7 +30,7 @@ def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset
 
     `fields` maps option names to TrainConfig fields; given options beat the preset.
     """
-    from kuka_mjx.ppo import DEFAULT_PRESET, PRESETS, TrainConfig
+    from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
 
     given = {field: getattr(args, opt) for opt, field in fields.items() if getattr(args, opt) is not None}
     return dataclasses.replace(TrainConfig(), **{**PRESETS[preset or DEFAULT_PRESET], **given})

@@ -7,9 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx.rollout import default_gl_backend
+from kuka_mjx.deploy.render import default_gl_backend
 
-# MuJoCo binds its GL backend when first imported (below, through kuka_mjx.reach):
+# MuJoCo binds its GL backend when first imported (below, through kuka_mjx.envs.reach):
 # rendering tests need MUJOCO_GL (OSMesa on CPU, as tests/run.sh sets) chosen before that.
 default_gl_backend()
 
@@ -17,8 +17,8 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import pytest  # noqa: E402
 
-from kuka_mjx.batch import RobotBatch  # noqa: E402
-from kuka_mjx.reach import ReachEnv  # noqa: E402
+from kuka_mjx.envs.reach import ReachEnv  # noqa: E402
+from kuka_mjx.envs.wrappers import perturbations_of, training_env  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -32,23 +32,25 @@ def env_reset(env):
 
 
 @pytest.fixture(scope="session")
+def env_reset_perturbed(env):
+    return jax.jit(env.reset_perturbed)
+
+
+@pytest.fixture(scope="session")
 def env_step(env):
     return jax.jit(env.step)
 
 
 @pytest.fixture(scope="session")
-def batch(env) -> RobotBatch:
-    return RobotBatch(env)
+def batch_reset(env):
+    """jit of (rng, perturbations) -> the training env's reset state."""
+    return jax.jit(lambda rng, perts: training_env(env, perts).reset(rng))
 
 
 @pytest.fixture(scope="session")
-def batch_reset(batch):
-    return jax.jit(batch.reset)
-
-
-@pytest.fixture(scope="session")
-def batch_step(batch):
-    return jax.jit(batch.step)
+def batch_step(env):
+    """jit of the training env's (auto-resetting) step."""
+    return jax.jit(lambda state, actions: training_env(env, perturbations_of(state)).step(state, actions))
 
 
 # -- an exported policy, for rollout / export / gym tests (added for issue 6) ------------------
@@ -59,7 +61,7 @@ class ExportedRun:
     """A run directory holding config.json and policy/ of random (untrained) networks."""
 
     path: Path
-    algo: Any  # kuka_mjx.ppo.PPO
+    algo: Any  # kuka_mjx.agents.ppo.train.PPO
     params: Any  # Brax policy params
     normalizer: Any  # running_statistics state, fed fake observations
 
@@ -67,12 +69,13 @@ class ExportedRun:
 @pytest.fixture(scope="session")
 def exported_run(tmp_path_factory) -> ExportedRun:
     """No training: random policy params and a normaliser with non-trivial mean and std,
-    exported exactly as experiment.train_runs exports a finished run."""
+    exported exactly as runs.train_runs exports a finished run."""
     from brax.training.acme import running_statistics, specs
 
-    from kuka_mjx import experiment
-    from kuka_mjx import policy as policy_io
-    from kuka_mjx.ppo import PPO, TrainConfig
+    from kuka_mjx import runs as run_io
+    from kuka_mjx.agents.ppo.train import PPO
+    from kuka_mjx.deploy import policy as policy_io
+    from kuka_mjx.runs.config import TrainConfig
 
     # A full-scale output layer (not training's near-zero init), so that some of these
     # random policies' means exceed [-1, 1] and the export is checked on clipped actions too.
@@ -86,7 +89,7 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     fake = 0.3 + scale * jax.random.normal(k_obs, (256, size))
     normalizer = running_statistics.update(normalizer, fake)
     path = tmp_path_factory.mktemp("run")
-    (path / "config.json").write_text(json.dumps(experiment.config_to_json(config), indent=2) + "\n")
+    (path / "config.json").write_text(json.dumps(run_io.config_to_json(config), indent=2) + "\n")
     meta = {
         "observation_size": algo.env.observation_size,
         "action_size": algo.env.action_size,
@@ -115,7 +118,7 @@ TINY_ARGS = [
 
 @pytest.fixture(scope="session")
 def tiny_config():
-    from kuka_mjx.ppo import TrainConfig
+    from kuka_mjx.runs.config import TrainConfig
 
     return TrainConfig(**TINY)
 
@@ -123,9 +126,9 @@ def tiny_config():
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory, tiny_config):
     """One short real training run (the whole pipeline), shared by the tests that read it."""
-    from kuka_mjx import experiment
+    from kuka_mjx import runs as run_io
 
-    experiment.enable_compilation_cache()
+    run_io.enable_compilation_cache()
     out = tmp_path_factory.mktemp("runs") / "tiny"
-    final = experiment.train_runs([tiny_config], [out], log=lambda _: None)[0]
+    final = run_io.train_runs([tiny_config], [out], log=lambda _: None)[0]
     return out, final

@@ -12,7 +12,7 @@ import json
 
 import pytest
 
-from kuka_mjx import bench
+from kuka_mjx.tools import bench
 
 TINY = dataclasses.replace(
     bench.Plan.quick(),

@@ -10,15 +10,16 @@ import sys
 import jax
 import pytest
 
-from kuka_mjx import evaluate, experiment
-from kuka_mjx.ppo import PPO
+from kuka_mjx import runs as run_io
+from kuka_mjx.agents.ppo.train import PPO
+from kuka_mjx.runs import evaluate
 
 
 def test_restored_state_reproduces_the_last_evaluation(tiny_run, tiny_config):
     """Restore + PPO.evaluate with training's own key gives the run's last metrics.csv row."""
     run_dir, _ = tiny_run
     algo = PPO(tiny_config)
-    ts = experiment.restore_latest(run_dir, algo, tiny_config)
+    ts = run_io.restore_latest(run_dir, algo, tiny_config)
     key = jax.random.fold_in(jax.random.PRNGKey(tiny_config.seed), ts.updates)
     out = jax.device_get(jax.jit(algo.evaluate)(ts, key))
     last = list(csv.DictReader((run_dir / "metrics.csv").open()))[-1]
@@ -58,8 +59,6 @@ def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message)
     (tmp_path / "empty").mkdir()
     names = {"run": run_dir, "missing": tmp_path / "nope", "empty": tmp_path / "empty"}
     argv = [a.format(**names) for a in args]
-    with pytest.raises(SystemExit) as exc:
-        evaluate.main(argv)
-    assert exc.value.code == 2
+    assert evaluate.main(argv) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err

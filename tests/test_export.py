@@ -9,9 +9,9 @@ import jax
 import numpy as np
 import pytest
 
-from kuka_mjx import export
-from kuka_mjx import policy as policy_io
-from kuka_mjx.mujoco_env import MujocoReach
+from kuka_mjx.deploy import export
+from kuka_mjx.deploy import policy as policy_io
+from kuka_mjx.envs.mujoco_reach import MujocoReach
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from kuka_mjx import gym as kuka_gym
-from kuka_mjx.reach import ReachConfig
+from kuka_mjx.deploy import gym as kuka_gym
+from kuka_mjx.envs.reach import ReachConfig
 
 
 @pytest.mark.parametrize("kwargs", [{"scenario": "IV25", "robot": 29}, {"scenario": "OV5", "robot": 29}])

@@ -8,21 +8,24 @@ import mujoco
 import numpy as np
 import pytest
 
-from kuka_mjx import ik
 from kuka_mjx import perturbations as pert
-from kuka_mjx.mujoco_env import MujocoReach, robot_perturbation
+from kuka_mjx.envs import ik
+from kuka_mjx.envs.mujoco_reach import MujocoReach, robot_perturbation
+from kuka_mjx.envs.reach import OBS_SIZE
 
 STEPS = 200
 ROBOTS = pert.DEFAULT_ROBOTS
 
 
-def _twin_runs(env, env_reset, env_step, scenario: str, robot: int) -> dict[str, np.ndarray]:
+def _twin_runs(
+    env, env_reset, env_step, scenario: str, robot: int, x_action: float | None = None
+) -> dict[str, np.ndarray]:
     """Fingertips, rewards, observations and dones of both simulators over STEPS fixed actions."""
     sim = MujocoReach(env.config, scenario, robot, robots=ROBOTS)
     sim.reset(seed=7)
     state = env_reset(jax.random.PRNGKey(0))
     # The same start: C MuJoCo's block pose and this robot's perturbation in the MJX state.
-    p = jax.tree.map(lambda x: x[robot], pert.scenario(scenario, ROBOTS).stacked())
+    p = jax.tree.map(lambda x: x[robot], pert.scenario(scenario, ROBOTS).stacked(OBS_SIZE))
     info = {
         **state.info,
         "block_pos": jnp.asarray(sim.block_pos, jnp.float32),
@@ -31,7 +34,10 @@ def _twin_runs(env, env_reset, env_step, scenario: str, robot: int) -> dict[str,
     }
     state = state.replace(info=info)
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (STEPS, env.action_size)).astype(np.float32)
-    out: dict[str, list] = {k: [] for k in ("tip_mjx", "tip_mj", "r_mjx", "r_mj", "obs_mjx", "obs_mj", "d_mjx", "d_mj")}
+    if x_action is not None:
+        actions[:, 0] = x_action
+    keys = ("tip_mjx", "tip_mj", "r_mjx", "r_mj", "obs_mjx", "obs_mj", "d_mjx", "d_mj", "tgt_mjx", "tgt_mj")
+    out: dict[str, list] = {k: [] for k in keys}
     for a in actions:
         state = env_step(state, jnp.asarray(a))
         obs, reward, done, _ = sim.step(a)
@@ -43,6 +49,9 @@ def _twin_runs(env, env_reset, env_step, scenario: str, robot: int) -> dict[str,
         out["obs_mj"].append(obs)
         out["d_mjx"].append(float(state.done))
         out["d_mj"].append(float(done))
+        out["tgt_mjx"].append(np.asarray(state.info["target"]))
+        out["tgt_mj"].append(sim.target.copy())
+    out["actions"] = list(actions)
     return {k: np.asarray(v) for k, v in out.items()}
 
 
@@ -57,6 +66,40 @@ def test_mjx_and_mujoco_agree_over_200_steps(env, env_reset, env_step, scenario,
     np.testing.assert_array_equal(run["d_mjx"], run["d_mj"])
     # The comparison means something only if the arm really travelled.
     assert np.linalg.norm(run["tip_mj"] - run["tip_mj"][0], axis=1).max() > 0.03
+
+
+M = pert.DEFAULT_MAGNITUDE
+
+
+def test_iv_noise_is_drawn_alike_in_both_simulators(env, env_reset, env_step):
+    """IV: the physics stays the twins' (observation noise does not move the arm) and both draw
+    U[m, 2m] per element: their observations differ by a difference of two such draws."""
+    run = _twin_runs(env, env_reset, env_step, "IV5", ROBOTS - 1)
+    assert np.linalg.norm(run["tip_mjx"] - run["tip_mj"], axis=1).max() < 1e-3
+    diff = run["obs_mjx"] - run["obs_mj"]
+    assert np.abs(diff).max() <= M + 1e-4  # |U[m, 2m] - U[m, 2m]| <= m
+    assert abs(diff.mean()) < 0.1 * M  # same distribution: a one-sided draw would shift this by ~m
+    assert diff.std() > 0.2 * M  # and noise really is drawn in both (std of the difference: m / sqrt(6))
+
+
+def test_ov_noise_is_drawn_alike_in_both_simulators(env, env_reset, env_step):
+    """OV: each simulator's commanded x step exceeds the action's by U[m, 2m], y and z not at all."""
+    # OV pushes +x every step; commanding -x as hard as possible keeps the target off the
+    # workspace bound for a few dozen steps, the ones checked.
+    run = _twin_runs(env, env_reset, env_step, "OV5", ROBOTS - 1, x_action=-1.0)
+    cfg = env.config
+    lo = np.array([cfg.workspace_x[0], cfg.workspace_y[0], cfg.workspace_z[0]])
+    hi = np.array([cfg.workspace_x[1], cfg.workspace_y[1], cfg.workspace_z[1]])
+    commanded = np.clip(run["actions"][:, :3], -1, 1) * cfg.max_step
+    for sim in ("mjx", "mj"):
+        tgt = run[f"tgt_{sim}"]
+        step = np.diff(tgt, axis=0)
+        free = np.all((tgt[1:] > lo + 1e-6) & (tgt[1:] < hi - 1e-6) & (tgt[:-1] > lo) & (tgt[:-1] < hi), axis=1)
+        assert free.sum() > 20, f"{sim}: the target sat on the workspace bound too often to check"
+        noise = (step - commanded[1:])[free]
+        assert np.all((noise[:, 0] >= M - 1e-5) & (noise[:, 0] <= 2 * M + 1e-5)), sim
+        np.testing.assert_allclose(noise[:, 1:], 0.0, atol=1e-6)
+        assert abs(noise[:, 0].mean() - 1.5 * M) < 0.2 * M, sim
 
 
 def test_fingertip_jacobian_is_mujocos():

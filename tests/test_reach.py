@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.reach import ReachConfig, reward_fn
+from kuka_mjx.envs.reach import OBS_SIZE, ReachConfig, reward_fn
 
 N = 4  # robots in batch tests
 
@@ -58,7 +58,7 @@ def test_time_limit_is_a_truncation(env, env_reset, env_step):
 
 
 def test_finished_episodes_restart_with_fresh_block_poses(env, batch_reset, batch_step):
-    perts = pert.scenario("base", robots=N).stacked()
+    perts = pert.scenario("base", robots=N).stacked(OBS_SIZE)
     state = batch_reset(jax.random.PRNGKey(3), perts)
     poses = [np.asarray(state.info["block_pos"])]
     for _ in range(3):
@@ -77,7 +77,7 @@ def test_finished_episodes_restart_with_fresh_block_poses(env, batch_reset, batc
 
 
 def test_nonfinite_robot_is_reset_alone(batch_reset, batch_step):
-    perts = pert.scenario("base", robots=N).stacked()
+    perts = pert.scenario("base", robots=N).stacked(OBS_SIZE)
     state = batch_reset(jax.random.PRNGKey(4), perts)
     data = state.pipeline_state
     state = state.replace(pipeline_state=data.replace(qvel=data.qvel.at[2].set(jnp.nan)))
@@ -88,20 +88,21 @@ def test_nonfinite_robot_is_reset_alone(batch_reset, batch_step):
     assert float(state.info["truncation"][2]) == 1.0 and float(state.reward[2]) == 0.0
 
 
-def _one_step_each(env, env_reset, env_step, kinds):
+def _one_step_each(env_reset_perturbed, env_step, kinds):
     """Same key for every robot, so only the perturbation differs between them."""
     perts = jax.tree.map(
-        lambda *x: jnp.stack(x), *[pert.clean() if k == "clean" else pert.make(k, 0.005) for k in kinds]
+        lambda *x: jnp.stack(x),
+        *[pert.clean(OBS_SIZE) if k == "clean" else pert.make(k, 0.005, OBS_SIZE) for k in kinds],
     )
     key = jax.random.PRNGKey(5)
-    states = jax.vmap(lambda p: env_reset(key, p))(perts)
+    states = jax.vmap(lambda p: env_reset_perturbed(key, p))(perts)
     obs0 = np.asarray(states.obs)
     states = jax.vmap(env_step)(states, jnp.zeros((len(kinds), 4)))
     return obs0, states
 
 
-def test_input_perturbations_shift_all_nine_observations(env, env_reset, env_step):
-    obs0, states = _one_step_each(env, env_reset, env_step, ["clean", "IF", "IV", "OF"])
+def test_input_perturbations_shift_all_nine_observations(env_reset_perturbed, env_step):
+    obs0, states = _one_step_each(env_reset_perturbed, env_step, ["clean", "IF", "IV", "OF"])
     diff = obs0 - obs0[0]
     np.testing.assert_allclose(diff[1], 0.005, atol=1e-6)  # IF: +0.005 on all 9
     assert np.all((diff[2] >= 0.005 - 1e-6) & (diff[2] <= 0.01 + 1e-6))  # IV: U[0.005, 0.01]
@@ -112,8 +113,8 @@ def test_input_perturbations_shift_all_nine_observations(env, env_reset, env_ste
     assert r[1] == pytest.approx(r[0], abs=1e-5) and r[2] == pytest.approx(r[0], abs=1e-5)
 
 
-def test_output_perturbations_shift_commanded_x_only(env, env_reset, env_step):
-    _, states = _one_step_each(env, env_reset, env_step, ["clean", "OF", "OV", "IF"])
+def test_output_perturbations_shift_commanded_x_only(env_reset_perturbed, env_step):
+    _, states = _one_step_each(env_reset_perturbed, env_step, ["clean", "OF", "OV", "IF"])
     target = np.asarray(states.info["target"])
     d = target - target[0]
     assert d[1, 0] == pytest.approx(0.005, abs=1e-6) and np.allclose(d[1, 1:], 0.0, atol=1e-7)
@@ -122,8 +123,8 @@ def test_output_perturbations_shift_commanded_x_only(env, env_reset, env_step):
 
 
 def test_scenario_switch_does_not_recompile(batch_reset, batch_step):
-    state_a = batch_reset(jax.random.PRNGKey(6), pert.scenario("IF2", robots=N).stacked())
-    state_b = batch_reset(jax.random.PRNGKey(6), pert.scenario("OV3", robots=N).stacked())
+    state_a = batch_reset(jax.random.PRNGKey(6), pert.scenario("IF2", robots=N).stacked(OBS_SIZE))
+    state_b = batch_reset(jax.random.PRNGKey(6), pert.scenario("OV3", robots=N).stacked(OBS_SIZE))
     batch_step(state_a, jnp.zeros((N, 4)))
     size = batch_step._cache_size()
     out_b = batch_step(state_b, jnp.zeros((N, 4)))
@@ -136,3 +137,32 @@ def test_scenario_switch_does_not_recompile(batch_reset, batch_step):
 
 def env_home_x() -> float:
     return ReachConfig().home_fingertip[0]
+
+
+def test_workspace_clamps_the_target_and_lets_it_come_back(env, env_reset, env_step):
+    """Pushing +x, -y and -z for long enough parks the target on those workspace bounds (not
+    beyond); the first step back leaves each bound at once (no wind-up past it)."""
+    cfg = env.config
+    state = env_reset(jax.random.PRNGKey(8))
+    push = jnp.array([1.0, -1.0, -1.0, 0.0])
+    for _ in range(150):  # 150 x 5 mm: further than any side of the workspace from home
+        state = env_step(state, push)
+    target = np.asarray(state.info["target"])
+    np.testing.assert_allclose(target, [cfg.workspace_x[1], cfg.workspace_y[0], cfg.workspace_z[0]], atol=1e-6)
+    back = np.asarray(env_step(state, -push).info["target"])
+    np.testing.assert_allclose(back - target, [-cfg.max_step, cfg.max_step, cfg.max_step], atol=1e-6)
+
+
+def test_joint_speed_cap_holds_and_binds(env, env_reset, env_step):
+    """Joint targets move at most max_joint_speed x dt per physics step; a full-speed command asks
+    for more, so the cap is what limits it (and the whole step is scaled, keeping its direction)."""
+    cap = np.asarray(env.config.max_joint_speed) * env.mj_model.opt.timestep
+    state = env_reset(jax.random.PRNGKey(9))
+    ratios = []
+    for _ in range(15):
+        before = np.asarray(state.pipeline_state.ctrl)
+        state = env_step(state, jnp.array([1.0, 1.0, -1.0, 1.0]))
+        ratios.append(np.abs(np.asarray(state.pipeline_state.ctrl) - before) / cap)
+    ratios = np.asarray(ratios)
+    assert ratios.max() <= 1.0 + 1e-4, f"a joint moved {ratios.max():.3f} x its speed cap"
+    assert ratios.max(axis=1).min() > 0.99, "the cap did not bind on every step of a full-speed command"

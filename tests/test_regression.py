@@ -25,10 +25,10 @@ if __name__ == "__main__":
 
     from conftest import TINY  # noqa: I001 (run from tests/ as a script)
 
-    from kuka_mjx import experiment
-    from kuka_mjx.ppo import TrainConfig
+    from kuka_mjx import runs
+    from kuka_mjx.runs.config import TrainConfig
 
     with tempfile.TemporaryDirectory() as tmp:
-        experiment.train_runs([TrainConfig(**TINY)], [Path(tmp) / "tiny"], log=lambda _: None)
+        runs.train_runs([TrainConfig(**TINY)], [Path(tmp) / "tiny"], log=lambda _: None)
         FIXTURE.write_text((Path(tmp) / "tiny" / "metrics.csv").read_text())
     print(f"wrote {FIXTURE}")

@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from kuka_mjx import rollout
-from kuka_mjx.mujoco_env import MujocoReach
+from kuka_mjx.deploy import render, rollout
+from kuka_mjx.envs.mujoco_reach import MujocoReach
 
 SIZE = (320, 240)
 TEXT_BOX = (slice(0, 70), slice(0, 240))  # rows, cols of the overlay at SIZE
@@ -46,9 +46,9 @@ def _empty_scene(sim: MujocoReach) -> np.ndarray:
     saved = model.geom_rgba.copy()
     model.geom_rgba[arm, 3] = 0.0
     model.site_rgba[:, 3] = 0.0
-    renderer = rollout.make_renderer(model, SIZE[1], SIZE[0])
+    renderer = render.make_renderer(model, SIZE[1], SIZE[0])
     try:
-        return rollout.render_frame(renderer, sim, rollout.camera("orbit"))
+        return render.render_frame(renderer, sim, render.camera("orbit"))
     finally:
         renderer.close()
         model.geom_rgba[:] = saved

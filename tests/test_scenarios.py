@@ -36,7 +36,7 @@ def test_scenario_contents(name, count, kind, magnitude):
 def test_multi_scenarios_spread_magnitudes():
     s = pert.scenario("OF25-multi")
     np.testing.assert_allclose(s.magnitudes[5:], np.linspace(0.005, 0.025, 25))
-    stacked = s.stacked()
+    stacked = s.stacked(9)
     np.testing.assert_allclose(np.asarray(stacked.act_offset[5:, 0]), np.linspace(0.005, 0.025, 25), rtol=1e-6)
     assert np.all(np.asarray(stacked.act_offset[:5]) == 0)
 
@@ -44,7 +44,7 @@ def test_multi_scenarios_spread_magnitudes():
 def test_custom_grammar_and_magnitude():
     s = pert.scenario("OV7", robots=10, magnitude=0.0005)
     assert s.kinds == ("clean",) * 3 + ("OV",) * 7
-    np.testing.assert_allclose(np.asarray(s.stacked().act_noise_high[3:, 0]), 0.001, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(s.stacked(9).act_noise_high[3:, 0]), 0.001, rtol=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -79,3 +79,39 @@ def test_unknown_scenario_is_a_one_line_usage_error(tmp_path):
     assert len(out.stderr.strip().splitlines()) == 1
     assert "IV25" in out.stderr and "base" in out.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_magnitude_zero_keeps_the_perturbed_group():
+    """'Perturbed' is the scenario's kind, not a non-zero value: a magnitude-0 IF5 still has 5
+    perturbed robots in the scenario, in the state's flag, and in every group mask."""
+    from kuka_mjx.envs.wrappers import group_masks
+
+    s = pert.scenario("IF5", robots=8, magnitude=0.0)
+    stacked = s.stacked(9)
+    assert np.all(np.asarray(stacked.obs_offset) == 0)  # no error at all ...
+    expected = np.array([False] * 3 + [True] * 5)
+    np.testing.assert_array_equal(s.perturbed_mask, expected)  # ... yet 5 perturbed robots
+    np.testing.assert_array_equal(np.asarray(stacked.perturbed), expected)
+    masks = {k: np.asarray(v) for k, v in group_masks(stacked).items()}
+    np.testing.assert_array_equal(masks["perturbed"], expected)
+    np.testing.assert_array_equal(masks["clean"], ~expected)
+
+
+def test_kind_table_drives_construction_and_grammar():
+    """Every row builds a perturbation touching only its channel and elements, and names a scenario."""
+    for row in pert.KIND_TABLE:
+        p = pert.make(row.name, 0.01, 9)
+        prefix = pert.CHANNELS[row.channel]
+        fields = ("_noise_low", "_noise_high") if row.variable else ("_offset",)
+        values_of = ("obs_offset", "obs_noise_low", "obs_noise_high", "act_offset", "act_noise_low", "act_noise_high")
+        touched = {f: np.asarray(getattr(p, f)) for f in values_of}
+        for name, values in touched.items():
+            if name in {prefix + f for f in fields}:
+                hit = np.flatnonzero(values)
+                want = np.arange(values.size) if row.elements is None else np.asarray(row.elements)
+                np.testing.assert_array_equal(hit, want)
+            else:
+                assert not values.any(), f"{row.name} touched {name}"
+        assert pert.scenario(f"{row.name}3", robots=4).kinds == ("clean",) + (row.name,) * 3
+    with pytest.raises(ValueError, match="unknown perturbation kind"):
+        pert.make("XF", 0.01, 9)

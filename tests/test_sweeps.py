@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kuka_mjx import experiment, sweep
-from kuka_mjx.ppo import TrainConfig
-from sweeps import report
-from sweeps import run as sweep_cli
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.study import report, sweep
+from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,7 +72,7 @@ def assert_same_metrics(a: Path, b: Path) -> None:
     assert len(rows_a) == len(rows_b) > 0
     for i, (ra, rb) in enumerate(zip(rows_a, rows_b)):
         assert (ra["env_steps"], ra["updates"]) == (rb["env_steps"], rb["updates"])
-        for k in experiment.METRIC_FIELDS:
+        for k in run_io.METRIC_FIELDS:
             x, y = float(ra[k]), float(rb[k])
             if math.isnan(x) or math.isnan(y):  # base has no perturbed group
                 assert math.isnan(x) and math.isnan(y), (a.name, k)
@@ -87,7 +87,7 @@ def mtimes(root: Path) -> dict[str, int]:
 @pytest.fixture(scope="module")
 def tiny_sweep(tmp_path_factory) -> tuple[Path, str]:
     """The tiny sweep through the CLI, batched: 2 scenarios x 2 seeds in one program."""
-    experiment.enable_compilation_cache()
+    run_io.enable_compilation_cache()
     out = tmp_path_factory.mktemp("sweep") / "results"
     code, stdout, stderr = cli([*SWEEP, "--out", str(out)])
     assert code == 0, stderr
@@ -100,7 +100,7 @@ def one_by_one(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("one_by_one")
     for s in SCENARIOS:
         for k in SEEDS:
-            experiment.train_runs([tiny(s, k)], [root / f"{s}-s{k}"], log=lambda _: None)
+            run_io.train_runs([tiny(s, k)], [root / f"{s}-s{k}"], log=lambda _: None)
     return root
 
 
@@ -108,7 +108,7 @@ def one_by_one(tmp_path_factory) -> Path:
 
 
 def test_cli_options_build_the_tiny_config():
-    base = sweep_cli.base_config(sweep_cli.parse_args([*SWEEP, "--out", "x"]))
+    base = sweep.base_config(sweep.parse_args([*SWEEP, "--out", "x"]))
     assert dataclasses.replace(base, scenario="base", seed=1) == tiny("base", 1)
 
 
@@ -120,7 +120,7 @@ def test_sweep_writes_every_run_in_train_layout_with_progress(tiny_sweep):
         for f in ("config.json", "metrics.csv", "timing.csv", "curves.png", "final.json", "policy/policy.json"):
             assert (run / f).is_file(), f"{name}/{f}"
         s, k = name.rsplit("-s", 1)
-        assert experiment.config_from_json(run) == tiny(s, int(k))
+        assert run_io.config_from_json(run) == tiny(s, int(k))
         assert [int(r["env_steps"]) for r in read_rows(run)] == [1280, 2560, 3200]
     assert "1 group(s) of <= 4 runs" in stdout  # one program for both scenarios and both seeds
     assert "[group 1/1] [4 runs] steps 3,200/3,200" in stdout  # train_runs' own progress lines
@@ -184,7 +184,7 @@ def test_incomplete_run_is_cleared_and_restarted(tiny_sweep, tmp_path):
     assert code == 0, stderr
     assert "3 already complete (skipped), 1 to train" in stdout
     assert "clearing incomplete run OF2-s1" in stdout
-    assert not (victim / "leftover.txt").exists() and experiment.is_complete(victim)
+    assert not (victim / "leftover.txt").exists() and run_io.is_complete(victim)
     assert_same_metrics(victim, src / "OF2-s1")
     after = mtimes(out)
     for name in NAMES[:-1]:  # the complete runs were not touched
@@ -275,7 +275,7 @@ def test_ray_backend_gathers_results_into_the_sweep_dir(local_ray, one_by_one, t
     assert "2 to train in 2 group(s)" in stdout and stdout.count("submitted as a Ray task") == 2
     assert "runs done 2/2" in stdout
     for name in ("base-s0", "base-s1"):  # trained in a Ray worker, in the same program as alone here
-        assert experiment.is_complete(out / name) and (out / name / "policy" / "policy.json").is_file()
+        assert run_io.is_complete(out / name) and (out / name / "policy" / "policy.json").is_file()
         assert (out / name / "metrics.csv").read_text() == (one_by_one / name / "metrics.csv").read_text()
     code, stdout, _ = cli([*argv, "--backend", "ray"])
     assert code == 0 and "nothing to train" in stdout
@@ -308,22 +308,22 @@ def write_run(root: Path, scenario: str, seed: int, success, score=None, complet
     config = TrainConfig(scenario=scenario, seed=seed, total_steps=1_000_000, eval_every=100_000)
     run = root / f"{scenario}-s{seed}"
     run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps(experiment.config_to_json(config)))
+    (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
     success = np.asarray(success, float)
     score = np.asarray(score if score is not None else 2000 * success - 1000, float)
     n_pert = int(config.make_scenario().perturbed_mask.sum())
     rows = []
     for i in range(len(success)):
-        row = dict.fromkeys(experiment.METRIC_FIELDS, 0.0)
+        row = dict.fromkeys(run_io.METRIC_FIELDS, 0.0)
         row.update(env_steps=(i + 1) * 100_000, updates=i + 1)
-        for g in experiment.GROUPS:
+        for g in run_io.GROUPS:
             nan = g == "perturbed" and n_pert == 0
             row[f"{g}_score"] = math.nan if nan else score[i]
             row[f"{g}_success"] = math.nan if nan else success[i]
             row[f"{g}_score_std"] = math.nan if nan else 10.0
         rows.append(row)
     with open(run / "metrics.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=experiment.METRIC_FIELDS)
+        w = csv.DictWriter(f, fieldnames=run_io.METRIC_FIELDS)
         w.writeheader()
         w.writerows(rows)
     if complete:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from kuka_mjx import experiment
-from kuka_mjx import policy as policy_io
+from kuka_mjx import runs as run_io
+from kuka_mjx.deploy import policy as policy_io
 from tests.conftest import TINY_ARGS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,7 +50,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
     assert final["env_steps"] == 3200
     saved = json.loads((out / "config.json").read_text())
     assert saved["config"]["scenario"] == "IF2" and saved["versions"]["jax"]
-    assert experiment.config_from_json(out) == tiny_config
+    assert run_io.config_from_json(out) == tiny_config
     pol = policy_io.load(out)
     assert pol.observation_size == 9 and pol.action_size == 4
     assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": 3200}
@@ -58,7 +58,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
 
 def test_same_seed_same_metrics(tiny_run, tiny_config, tmp_path):
     out, _ = tiny_run
-    experiment.train_runs([tiny_config], [tmp_path / "again"], log=lambda _: None)
+    run_io.train_runs([tiny_config], [tmp_path / "again"], log=lambda _: None)
     assert (tmp_path / "again" / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
 
 
@@ -73,9 +73,9 @@ def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tm
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        experiment.train_runs([tiny_config], [run], log=interrupt_after_first_eval)
-    assert len(read_csv(run / "metrics.csv")) == 1 and not experiment.is_complete(run)
-    experiment.train_runs([experiment.load_resumable(run)], [run], resume=True, log=lambda _: None)
+        run_io.train_runs([tiny_config], [run], log=interrupt_after_first_eval)
+    assert len(read_csv(run / "metrics.csv")) == 1 and not run_io.is_complete(run)
+    run_io.train_runs([run_io.load_resumable(run)], [run], resume=True, log=lambda _: None)
     assert (run / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
 
 
@@ -176,7 +176,7 @@ def test_resume_errors(tiny_run, tmp_path):
 @pytest.mark.parametrize("preset", ["default", "paper", "fast"])
 def test_presets_apply_and_options_beat_them(preset):
     import train
-    from kuka_mjx.ppo import PRESETS, TrainConfig
+    from kuka_mjx.runs.config import PRESETS, TrainConfig
 
     config = train.build_config(train.parse_args(["--preset", preset, "--seed", "7"]))
     for field, value in PRESETS[preset].items():

@@ -1,7 +1,7 @@
 """Sweeps: many (scenario, seed) runs trained as a few vmapped programs, resumably.
 
 A sweep is a results directory holding one run directory per (scenario, seed), named
-`<scenario>-s<seed>`, each in the layout of `experiment.train_runs` (what train.py writes).
+`<scenario>-s<seed>`, each in the layout of `run_io.train_runs` (what train.py writes).
 Runs go through `train_runs` in groups of up to `batch`: seed, scenario and magnitude are
 data on the leading run axis, so one compiled program trains a whole group, whatever its
 mix of scenarios. On a 2-core CPU a single 30-robot run already keeps both cores busy, so a
@@ -22,11 +22,13 @@ with or without a shared filesystem.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import io
 import json
 import re
 import shutil
+import sys
 import tarfile
 import tempfile
 import time
@@ -34,9 +36,10 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import experiment
+from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
-from kuka_mjx.ppo import TrainConfig
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9-]+)-s(?P<seed>\d+)$")
 # What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
@@ -132,11 +135,11 @@ def split_complete(runs: Sequence[Run]) -> tuple[list[Run], list[Run]]:
     """(complete, to train). A complete run must have been trained with the planned config."""
     done, todo = [], []
     for r in runs:
-        if not experiment.is_complete(r.path):
+        if not run_io.is_complete(r.path):
             todo.append(r)
             continue
         try:
-            saved = experiment.config_from_json(r.path)
+            saved = run_io.config_from_json(r.path)
         except (OSError, ValueError, TypeError, KeyError) as e:
             raise SweepError(f"{r.path} is complete but its config.json is unreadable: {e}") from e
         if saved != r.config:
@@ -231,7 +234,7 @@ def run_sweep(
         for i, group in enumerate(groups, 1):
             log(f"group {i}/{len(groups)}: training {', '.join(r.name for r in group)}")
             prefix = f"[group {i}/{len(groups)}] "
-            experiment.train_runs(
+            run_io.train_runs(
                 [r.config for r in group], [r.path for r in group], log=lambda s, prefix=prefix: log(prefix + s)
             )
             progress.group_done(i, group)
@@ -258,11 +261,11 @@ def _unpack(data: bytes, parent: Path) -> None:
 
 def train_group_packed(configs: list[TrainConfig], names: list[str]) -> list[tuple[str, bytes]]:
     """A Ray task's body: train one group into a scratch dir, return each run dir as a .tar.gz."""
-    experiment.enable_compilation_cache()
+    run_io.enable_compilation_cache()
     with tempfile.TemporaryDirectory(prefix="kuka_mjx_sweep_") as tmp:
         paths = [Path(tmp) / n for n in names]
         label = names[0] if len(names) == 1 else f"{names[0]} +{len(names) - 1} more"
-        experiment.train_runs(configs, paths, log=lambda s: print(f"[{label}] {s}"))
+        run_io.train_runs(configs, paths, log=lambda s: print(f"[{label}] {s}"))
         return [(p.name, _pack(p)) for p in paths]
 
 
@@ -324,12 +327,12 @@ def compare_sequential(configs: Sequence[TrainConfig], root: Path, log: Log = pr
     steps = sum(c.num_updates * c.steps_per_update for c in configs)
     t0 = time.perf_counter()
     batched = [root / "batched" / run_name(c) for c in configs]
-    experiment.train_runs(configs, batched, log=lambda s: log("[batched] " + s))
+    run_io.train_runs(configs, batched, log=lambda s: log("[batched] " + s))
     batched_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     sequential = [root / "sequential" / run_name(c) for c in configs]
     for c, path in zip(configs, sequential):
-        experiment.train_runs([c], [path], log=lambda s: log("[sequential] " + s))
+        run_io.train_runs([c], [path], log=lambda s: log("[sequential] " + s))
     sequential_s = time.perf_counter() - t0
     batched_steady = _train_seconds(batched[0])[1]
     sequential_steady = sum(_train_seconds(p)[1] for p in sequential)
@@ -355,3 +358,121 @@ def compare_sequential(configs: Sequence[TrainConfig], root: Path, log: Log = pr
         f"{batched_steady:,.1f}s vs {sequential_steady:,.1f}s, {result['steady_speedup']:.2f}x)"
     )
     return result
+
+
+# -- command line (python -m sweeps.run, kuka-sweep) ----------------------------------------
+
+CLI_USAGE = """Run the paper's study: scenarios x seeds, batched into a few vmapped training programs.
+
+    python -m sweeps.run --scenarios all --seeds 0-2 --out results/     # 17 x 3 runs, 4M steps each
+    python -m sweeps.run --scenarios base,OF15 --seeds 0,3 --steps 1e6 --preset fast --out results/
+    python -m sweeps.run ... --batch 8                # at most 8 runs per compiled program
+    python -m sweeps.run ... --backend ray --address auto   # each group a Ray task on a cluster
+    python -m sweeps.run ... --compare-sequential     # time batched vs one run after another
+
+Each run lands in DIR/<scenario>-s<seed>/ in train.py's layout. Rerunning the same command
+resumes: complete runs are skipped, incomplete ones are cleared and restarted (see
+kuka_mjx/study/sweep.py). Then `python -m sweeps.report DIR` writes the report.
+"""
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+
+    p = cli.Parser(prog="sweeps.run", description=CLI_USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenarios", default="all", help="'all' (the paper's 17) or a comma list, e.g. base,OF15")
+    p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
+    p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
+    p.add_argument("--steps", type=cli.steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=DEFAULT_PRESET,
+        help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
+    )
+    p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
+    p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
+    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
+    p.add_argument(
+        "--batch",
+        type=int,
+        help="at most this many runs per compiled program (default: all at once); an interrupted group "
+        "restarts from scratch, so smaller groups bound what an interruption costs",
+    )
+    p.add_argument("--backend", choices=BACKENDS, default="local", help="local (this process) or ray")
+    p.add_argument("--address", help="Ray cluster address ('auto', 'ray://host:10001'); default: a local Ray")
+    p.add_argument(
+        "--cpus-per-task",
+        type=float,
+        default=1,
+        help="CPUs Ray reserves per group: a node's core count gives each program a node (default 1)",
+    )
+    p.add_argument(
+        "--compare-sequential",
+        action="store_true",
+        help="train the runs batched and then one by one into DIR/batched and DIR/sequential; print the speedup",
+    )
+    args = p.parse_args(argv)
+    if args.steps is not None and args.steps <= 0:
+        p.error(f"--steps must be > 0, got {args.steps}")
+    for flag in ("robots", "max_episode_steps", "eval_every", "eval_episodes", "batch", "cpus_per_task"):
+        value = getattr(args, flag)
+        if value is not None and value <= 0:
+            p.error(f"--{flag.replace('_', '-')} must be > 0, got {value}")
+    if args.address is not None and args.backend != "ray":
+        p.error("--address needs --backend ray")
+    if args.compare_sequential and args.backend != "local":
+        p.error("--compare-sequential times this machine; it runs with --backend local only")
+    return args
+
+
+_OPTION_FIELDS = {
+    "steps": "total_steps",
+    "robots": "robots",
+    "max_episode_steps": "max_episode_steps",
+    "eval_every": "eval_every",
+    "eval_episodes": "eval_episodes",
+}
+
+
+def base_config(args: argparse.Namespace) -> TrainConfig:
+    """The config every run shares: preset + given options (scenario and seed set per run)."""
+    return cli.config_from_options(args, _OPTION_FIELDS, args.preset)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        base = base_config(args)
+        scenarios = parse_scenarios(args.scenarios, base.robots)
+        seeds = parse_seeds(args.seeds)
+        if args.compare_sequential:
+            if args.out.exists() and any(args.out.iterdir()):
+                raise SweepError(f"--compare-sequential needs a new or empty --out; {args.out} is not empty")
+        else:
+            check_out_dir(args.out)
+        runs = plan(base, scenarios, seeds, args.out)
+        if not args.compare_sequential:
+            split_complete(runs)  # a mismatching complete run fails here, before any training
+    except SweepError as e:
+        print(f"sweeps.run: error: {e}", file=sys.stderr)
+        return 2
+
+    run_io.enable_compilation_cache()
+    if args.compare_sequential:
+        compare_sequential([r.config for r in runs], args.out)
+        return 0
+    try:
+        result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task)
+    except KeyboardInterrupt:
+        print("interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)
+        return 130
+    except (SweepError, run_io.RunError) as e:
+        print(f"sweeps.run: error: {e}", file=sys.stderr)
+        return 2
+    except GroupFailed as e:
+        print(f"sweeps.run: error: {e}", file=sys.stderr)
+        return 1
+    n = len(result.skipped) + len(result.trained)
+    print(f"results in {args.out} ({n} runs); report: python -m sweeps.report {args.out}")
+    return 0

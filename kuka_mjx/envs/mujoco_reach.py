@@ -1,6 +1,6 @@
 """The reach task on plain C MuJoCo (float64, CPU): one robot, for rollouts, videos and Gymnasium.
 
-`MujocoReach` is the twin of `kuka_mjx.reach.ReachEnv`: same MJCF, same home pose, and
+`MujocoReach` is the twin of `kuka_mjx.envs.reach.ReachEnv`: same MJCF, same home pose, and
 the task math — displacement, target, DLS IK step, rate limit, distance, reward and
 observation — is reach.py's own xp-generic functions called with `xp=np`, so the two
 cannot drift apart. The fingertip Jacobian comes from `ik.site_jacobian` on
@@ -8,7 +8,7 @@ cannot drift apart. The fingertip Jacobian comes from `ik.site_jacobian` on
 it equals `mujoco.mj_jacSite` (tests/test_parity.py checks this), and calling it keeps
 a single IK implementation.
 
-A robot's perturbation is the one `perturbations.scenario(name, robots).stacked()` gives
+A robot's perturbation is the one `perturbations.scenario(name, robots).stacked(OBS_SIZE)` gives
 robot `robot`, converted to numpy, applied by the same `Perturbation` methods as in MJX;
 its IV/OV noise is drawn from the env's numpy Generator (MJX draws it from jax keys, so
 noisy episodes are statistically, not bitwise, the same). Noise is drawn every step even
@@ -35,7 +35,8 @@ import mujoco
 import numpy as np
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.reach import (
+from kuka_mjx.envs.reach import (
+    OBS_SIZE,
     ReachConfig,
     SceneIds,
     advance_target,
@@ -61,7 +62,7 @@ def robot_perturbation(
     sc = pert.scenario(scenario, robots, magnitude)
     if not 0 <= robot < sc.num_robots:
         raise ValueError(f"robot {robot} is out of range: scenario {scenario} has robots 0..{sc.num_robots - 1}")
-    p = jax.tree.map(lambda x: np.asarray(x[robot], np.float64), sc.stacked())
+    p = jax.tree.map(lambda x: np.asarray(x[robot], np.float64), sc.stacked(OBS_SIZE))
     return p, sc.kinds[robot], sc.magnitudes[robot]
 
 
@@ -94,7 +95,7 @@ class MujocoReach:
 
     @property
     def observation_size(self) -> int:
-        return pert.OBS_SIZE
+        return OBS_SIZE
 
     @property
     def action_size(self) -> int:

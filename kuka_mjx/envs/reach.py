@@ -7,17 +7,20 @@ observation and limits follow the PyBullet KukaGymEnv the study modified (see RE
 "Differences from the original").
 
 `reset(rng)` and `step(state, action)` are pure, jit- and vmap-able, and follow the
-Brax `Env` interface. A robot's perturbation (kuka_mjx.perturbations) lives in
-`state.info["perturbation"]`: it is data carried with the state, not a code path.
+Brax `Env` interface; `reset(rng)` starts a clean robot. A robot's perturbation
+(kuka_mjx.perturbations) enters through `reset_perturbed(rng, perturbation)` (what
+kuka_mjx.envs.wrappers.RobotBatch calls) and lives in `state.info["perturbation"]`: it is
+data carried with the state, not a code path.
 
 The task math (observation, distance, reward, command handling) is written once, over an
-array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_env.
+array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_reach.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import importlib.resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -28,10 +31,9 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from kuka_mjx import ik
 from kuka_mjx import perturbations as pert
+from kuka_mjx.envs import ik
 
-ASSET = Path(__file__).resolve().parent.parent / "assets" / "iiwa14_reach.xml"
 ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 # Gripper pointing straight down with zero yaw: a half turn about the world y axis.
@@ -40,6 +42,7 @@ GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
 IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
 # The original's initial joint pose (PyBullet kuka.py), gripper down.
 PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
+OBS_SIZE = 9  # the length of observe()'s vector: the task owns it, perturbations are sized by it
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,7 +88,7 @@ def default_config() -> ReachConfig:
 
 
 class ReachEnv(Env):
-    """One robot reaching for a block. Vmap it (see kuka_mjx.batch) for many robots."""
+    """One robot reaching for a block. Wrap it (kuka_mjx.envs.wrappers) for many robots."""
 
     def __init__(self, config: ReachConfig | None = None):
         self.config = config or default_config()
@@ -105,7 +108,7 @@ class ReachEnv(Env):
 
     @property
     def observation_size(self) -> int:
-        return pert.OBS_SIZE
+        return OBS_SIZE
 
     @property
     def action_size(self) -> int:
@@ -115,10 +118,13 @@ class ReachEnv(Env):
     def backend(self) -> str:
         return "mjx"
 
-    def reset(self, rng: jax.Array, perturbation: pert.Perturbation | None = None) -> State:
-        """A fresh episode: arm at home, block at a newly drawn pose."""
+    def reset(self, rng: jax.Array) -> State:
+        """A fresh episode of a clean robot: arm at home, block at a newly drawn pose."""
+        return self.reset_perturbed(rng, pert.clean(OBS_SIZE))
+
+    def reset_perturbed(self, rng: jax.Array, perturbation: pert.Perturbation) -> State:
+        """A fresh episode of a robot carrying `perturbation` (it stays in the state)."""
         rng, k_block, k_obs = jax.random.split(rng, 3)
-        perturbation = pert.clean() if perturbation is None else perturbation
         block_pos, block_yaw = sample_block(self.config, k_block)
         data = self._home_data.replace(mocap_pos=block_pos[None], mocap_quat=yaw_quat(block_yaw)[None])
         obs = observe(self.ids.read(data), block_pos, block_yaw)
@@ -159,7 +165,7 @@ class ReachEnv(Env):
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
-    # -- helpers ------------------------------------------------------------------
+    # -- the arm's motion law: command target -> joint targets -> physics ---------------
 
     def _joint_targets(self, data: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
         s = self.ids.read(data)
@@ -181,6 +187,8 @@ class ReachEnv(Env):
         data = mjx.fwd_position(m, data)
         return mjx.fwd_velocity(m, data)
 
+    # -- task helpers -----------------------------------------------------------------
+
     def _distance(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
         return block_distance(
             self.config, data.site_xpos[self.ids.fingertip], info["block_pos"], info["block_yaw"], jnp
@@ -188,6 +196,20 @@ class ReachEnv(Env):
 
 
 # -- scene ------------------------------------------------------------------------
+
+
+MJCF = "iiwa14_reach.xml"
+
+
+def asset_path(name: str = MJCF) -> Path:
+    """A file of the top-level assets/: in the source tree, else where the wheel installed it."""
+    source = Path(__file__).resolve().parents[2] / "assets" / name
+    if source.is_file():  # a checkout or an editable install
+        return source
+    return Path(str(importlib.resources.files("kuka_mjx.assets") / name))  # a wheel: kuka_mjx/assets/
+
+
+ASSET = asset_path()
 
 
 def load_model() -> mujoco.MjModel:
@@ -314,7 +336,7 @@ def reward_fn(config: ReachConfig, distance: Any, xp: Any) -> tuple[Any, Any]:
 
 
 def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) -> Any:
-    """The 9 observations of the original's getExtendedObservation.
+    """The OBS_SIZE = 9 observations of the original's getExtendedObservation.
 
     [gripper x, y, z, yaw, pitch, roll, block x and y in the gripper frame, block yaw
     relative to the gripper]. Angles are measured from the gripper-down pose: the raw

@@ -11,7 +11,6 @@ perturbations travel inside the state, so a scenario is data, not a recompile.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import Any
 
@@ -24,96 +23,12 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
-from flax import linen
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.batch import RobotBatch, is_perturbed
-from kuka_mjx.reach import IIWA14_MAX_JOINT_SPEED, ReachConfig, ReachEnv
-
-ACTIVATIONS = {"tanh": linen.tanh, "relu": linen.relu, "swish": linen.swish}
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """One training run. Defaults: the paper's released configuration where Brax allows,
-    except the network width (the `paper` preset restores it; README, "Learning")."""
-
-    scenario: str = "IV25"
-    robots: int = 30
-    magnitude: float | None = None
-    seed: int = 0
-    total_steps: int = 4_000_000
-    action_mode: str = "full"
-    max_episode_steps: int = 1200
-    max_joint_speed: tuple[float, ...] = IIWA14_MAX_JOINT_SPEED
-    # PPO (the paper: TF-Agents KL-penalty PPO; here Brax's clipped PPO, see README)
-    learning_rate: float = 1e-4
-    adaptive_kl: bool = True  # Brax's ADAPTIVE_KL schedule, nearest to the paper's KL target
-    desired_kl: float = 0.01
-    max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
-    discounting: float = 0.995
-    gae_lambda: float = 0.95
-    clipping_epsilon: float = 0.2
-    entropy_cost: float = 0.0
-    reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
-    max_grad_norm: float = 1.0
-    unroll_length: int = 20
-    unrolls_per_update: int = 8  # sequences per robot per update
-    num_minibatches: int = 4
-    update_epochs: int = 4
-    # Wider than the paper's (40, 20) (`--preset paper`): on `base`, six seeds of those ended
-    # at 0.77 mean success, one never learning; (64, 64) at 0.95 (README, "Learning").
-    policy_hidden: tuple[int, ...] = (64, 64)
-    value_hidden: tuple[int, ...] = (64, 64)
-    activation: str = "tanh"
-    init_log_std: float = -1.0
-    # Scale of the policy's output layer at init: near zero, so the first policy does not
-    # push every robot's (unobserved, accumulating) target off to one workspace corner.
-    init_mean_scale: float = 0.01
-    # evaluation and bookkeeping
-    eval_every: int = 400_000  # env steps
-    eval_episodes: int = 2  # deterministic episodes per robot per evaluation
-    checkpoint_every: int = 1  # evaluations
-
-    @property
-    def steps_per_update(self) -> int:
-        return self.robots * self.unroll_length * self.unrolls_per_update
-
-    @property
-    def num_updates(self) -> int:
-        return max(1, -(-self.total_steps // self.steps_per_update))
-
-    @property
-    def updates_per_eval(self) -> int:
-        return max(1, min(self.num_updates, round(self.eval_every / self.steps_per_update)))
-
-    def reach_config(self) -> ReachConfig:
-        return ReachConfig(
-            action_mode=self.action_mode,  # type: ignore[arg-type]
-            max_episode_steps=self.max_episode_steps,
-            max_joint_speed=self.max_joint_speed,
-        )
-
-    def make_scenario(self) -> pert.Scenario:
-        return pert.scenario(self.scenario, self.robots, self.magnitude)
-
-    def static_key(self) -> tuple[Any, ...]:
-        """What must agree for runs to share one compiled program (all but seed/scenario)."""
-        d = dataclasses.asdict(self)
-        for k in ("scenario", "magnitude", "seed"):
-            d.pop(k)
-        return tuple(sorted(d.items()))
-
-
-PRESETS: dict[str, dict[str, Any]] = {
-    "default": {},
-    # Every hyperparameter the paper gives, its (40, 20) networks included.
-    "paper": {"policy_hidden": (40, 20), "value_hidden": (40, 20)},
-    # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
-    # a faster look, not the paper's protocol.
-    "fast": {"total_steps": 2_000_000},
-}
-DEFAULT_PRESET = "default"
+from kuka_mjx.agents.ppo.networks import make_networks
+from kuka_mjx.envs.reach import ReachEnv
+from kuka_mjx.envs.wrappers import RobotBatch, perturbations_of, training_env
+from kuka_mjx.runs.config import TrainConfig
 
 
 @flax.struct.dataclass
@@ -140,19 +55,14 @@ class PPO:
     def __init__(self, config: TrainConfig):
         self.config = config
         self.env = ReachEnv(config.reach_config())
-        self.batch = RobotBatch(self.env)
-        self.networks = ppo_networks.make_ppo_networks(
+        self.networks = make_networks(
             self.env.observation_size,
             self.env.action_size,
-            preprocess_observations_fn=running_statistics.normalize,
-            policy_hidden_layer_sizes=config.policy_hidden,
-            value_hidden_layer_sizes=config.value_hidden,
-            activation=ACTIVATIONS[config.activation],
-            distribution_type="normal",  # state-independent std, as TF-Agents' PPO
-            noise_std_type="log",
-            init_noise_std=float(jnp.exp(config.init_log_std)),
-            mean_kernel_init_fn=jax.nn.initializers.orthogonal,
-            mean_kernel_init_kwargs={"scale": config.init_mean_scale},
+            config.policy_hidden,
+            config.value_hidden,
+            config.activation,
+            config.init_log_std,
+            config.init_mean_scale,
         )
         self.make_policy = ppo_networks.make_inference_fn(self.networks)
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
@@ -185,7 +95,7 @@ class PPO:
             params=params,
             opt_state=self.optimizer.init(params),
             normalizer=_strong(running_statistics.init_state(obs_spec)),
-            env_state=self.batch.reset(k_env, perturbations),
+            env_state=training_env(self.env, perturbations).reset(k_env),
             rng=rng,
             env_steps=jnp.zeros((), jnp.int32),
             updates=jnp.zeros((), jnp.int32),
@@ -213,12 +123,13 @@ class PPO:
         cfg = self.config
         rng, k_collect, k_sgd = jax.random.split(ts.rng, 3)
         policy = self.make_policy((ts.normalizer, ts.params.policy))
+        env = training_env(self.env, perturbations_of(ts.env_state))
 
         def collect(carry: tuple[Any, jax.Array], _: None) -> tuple[tuple[Any, jax.Array], Any]:
             env_state, key = carry
             key, k = jax.random.split(key)
             env_state, data = acting.generate_unroll(
-                self.batch, env_state, policy, k, cfg.unroll_length, extra_fields=("truncation",)
+                env, env_state, policy, k, cfg.unroll_length, extra_fields=("truncation",)
             )
             return (env_state, key), (data, env_state.metrics)
 
@@ -283,13 +194,12 @@ class PPO:
         reported for all robots and for the clean and perturbed groups separately.
         """
         cfg = self.config
-        perts = ts.env_state.info["perturbation"]
-        copies = jax.tree.map(lambda x: jnp.concatenate([x] * cfg.eval_episodes), perts)
-        perturbed = is_perturbed(copies)
-        state = jax.vmap(self.env.reset)(jax.random.split(rng, perturbed.shape[0]), copies)
+        copies = jax.tree.map(lambda x: jnp.concatenate([x] * cfg.eval_episodes), perturbations_of(ts.env_state))
+        batch = RobotBatch(self.env, copies)  # no auto-reset: each robot's episode ends once
+        state = batch.reset(rng)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
-        step = jax.vmap(self.env.step)
-        zeros = jnp.zeros(perturbed.shape[0])
+        step = batch.step
+        zeros = jnp.zeros(batch.num_robots)
 
         def cond(c: tuple[Any, ...]) -> jax.Array:
             _, active, *_, t = c
@@ -309,7 +219,7 @@ class PPO:
         init = (state, jnp.ones_like(zeros), zeros, zeros, zeros, jnp.zeros((), jnp.int32))
         _, _, score, length, success, _ = jax.lax.while_loop(cond, body, init)
         out: dict[str, jax.Array] = {}
-        for group, mask in (("all", jnp.ones_like(perturbed)), ("clean", ~perturbed), ("perturbed", perturbed)):
+        for group, mask in batch.group_masks().items():
             m = mask.astype(jnp.float32)
             n = m.sum()
 

@@ -1,0 +1,1 @@
+"""Algorithms; each in its own package (kuka_mjx.agents.ppo)."""

@@ -1,0 +1,190 @@
+"""Training runs on disk: the loop that drives `agents.ppo.train.PPO`, and what a run leaves behind.
+
+`train_runs` trains a batch of runs that share one compiled program (train.py passes a
+batch of one; sweeps/ passes many seeds and scenarios) and writes each run's directory:
+
+  config.json     everything needed to rerun it, package versions included
+  metrics.csv     one row per evaluation: all / clean / perturbed groups (deterministic:
+                  same seed, same machine, same file)
+  timing.csv      wall-clock seconds and throughput per evaluation (not deterministic)
+  tb/             TensorBoard events of the metrics
+  checkpoints/    orbax checkpoints of the whole training state (atomic saves)
+  curves.png      learning curves of both groups
+  policy/         the exported policy (kuka_mjx.deploy.policy)
+  final.json      the last evaluation, written when the run completes
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import signal
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import orbax.checkpoint as ocp
+
+from kuka_mjx.agents.ppo.train import PPO, TrainState
+from kuka_mjx.deploy import policy as policy_io
+from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, write_digest
+from kuka_mjx.runs.config import RunError
+from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
+from kuka_mjx.runs.plots import plot_curves
+from kuka_mjx.runs.config import TrainConfig
+
+
+def _progress(runs: list[RunFiles], steps: int, total: int, rate: float, metrics: dict[str, np.ndarray]) -> str:
+    eta = (total - steps) / max(rate, 1e-9)
+
+    def success(group: str) -> str:  # a group with no robots (e.g. perturbed in `base`) is nan
+        values = np.asarray(metrics[f"{group}_success"], float)
+        return f"{np.nanmean(values):.2f}" if np.isfinite(values).any() else "-"
+
+    label = runs[0].config.scenario if len(runs) == 1 else f"{len(runs)} runs"
+    return (
+        f"[{label}] steps {steps:,}/{total:,}  {rate * len(runs):,.0f} env-steps/s  ETA {eta:,.0f}s  "
+        f"success clean {success('clean')} perturbed {success('perturbed')}  "
+        f"score {np.nanmean(metrics['all_score']):.0f}"
+    )
+
+
+@functools.lru_cache(maxsize=4)
+def _compiled(static_key: tuple[Any, ...]) -> tuple[PPO, Callable, Callable, Callable]:
+    """The algorithm and its jitted, run-vmapped programs, shared by every batch of one config.
+
+    Seed, scenario and magnitude are data, so runs differing only in them reuse the same
+    compiled programs within a process (and the persistent compilation cache across).
+    """
+    algo = PPO(TrainConfig(**dict(static_key)))
+    init = jax.jit(jax.vmap(algo.init))
+    update = jax.jit(jax.vmap(algo.train_updates, in_axes=(0, None)))
+    evaluate = jax.jit(jax.vmap(algo.evaluate))
+    return algo, init, update, evaluate
+
+
+def train_runs(
+    configs: Sequence[TrainConfig],
+    run_dirs: Sequence[Path],
+    resume: bool = False,
+    log: Callable[[str], None] = print,
+) -> list[dict[str, float]]:
+    """Train runs sharing one static config as one vmapped program; returns final metrics.
+
+    Each run's perturbations and seed are data on the leading run axis. With `resume`,
+    every run continues from its newest checkpoint (they must all be at the same step).
+    Ctrl-C writes a checkpoint of every run before re-raising KeyboardInterrupt.
+    """
+    if len({c.static_key() for c in configs}) != 1:
+        raise ValueError("runs batched together must differ only in scenario, magnitude and seed")
+    cfg = configs[0]
+    algo, init, update, evaluate = _compiled(cfg.static_key())
+    perts = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.observation_size) for c in configs])
+    keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
+    runs = [RunFiles(Path(d), c) for d, c in zip(run_dirs, configs)]
+    managers = [manager(r.path) for r in runs]
+
+    t_start = time.perf_counter()
+    if resume:
+        abstract = jax.eval_shape(algo.init, keys[0], index(perts, 0))
+        restored = [restore_newest(r.path, mgr, abstract) for r, mgr in zip(runs, managers)]
+        if len({int(t.env_steps) for t in restored}) != 1:
+            raise RunError("runs resumed together must be at the same step")
+        ts = jax.tree.map(lambda *xs: jnp.stack(xs), *restored)
+        for r in runs:
+            r.start(int(restored[0].env_steps))
+        log(f"resumed {len(runs)} run(s) at {int(restored[0].env_steps):,} env steps")
+    else:
+        ts = init(keys, perts)
+        for r in runs:
+            r.start(None)
+
+    def checkpoint(ts: TrainState) -> None:
+        for i, mgr in enumerate(managers):
+            if mgr.latest_step() == int(ts.updates[i]):
+                continue
+            mgr.save(int(ts.updates[i]), args=ocp.args.StandardSave(saveable(index(ts, i))), force=True)
+        for r, mgr, step in zip(runs, managers, ts.updates):
+            mgr.wait_until_finished()
+            write_digest(r.path, int(step), mgr)
+
+    evals_done = len(runs[0].rows)
+    wall_base = float(last_wall(runs[0].path)) if resume else 0.0
+    complete = ts  # the newest state whose evaluation rows are all written
+    with _StopOnCtrlC(log) as stop:
+        try:
+            while int(ts.updates[0]) < cfg.num_updates:
+                n = min(cfg.updates_per_eval, cfg.num_updates - int(ts.updates[0]))
+                steps_before, t0 = int(ts.env_steps[0]), time.perf_counter()
+                ts, train_metrics = update(ts, n)
+                eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, ts.updates[0])
+                metrics = jax.device_get({**evaluate(ts, eval_keys), **train_metrics})
+                steps = int(ts.env_steps[0])
+                wall = wall_base + time.perf_counter() - t_start
+                rate = (steps - steps_before) / (time.perf_counter() - t0)
+                for i, r in enumerate(runs):
+                    values = {k: v[i] for k, v in metrics.items()}
+                    r.append(to_row({**values, "env_steps": steps, "updates": ts.updates[i]}), wall, rate)
+                complete = ts
+                evals_done += 1
+                log(_progress(runs, steps, cfg.num_updates * cfg.steps_per_update, rate, metrics))
+                if evals_done % cfg.checkpoint_every == 0 or stop.requested:
+                    checkpoint(ts)
+                if stop.requested:
+                    raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            log("interrupted: checkpoint of the last completed evaluation written")
+            checkpoint(complete)
+            raise
+    checkpoint(ts)
+    finals = []
+    for i, r in enumerate(runs):
+        single = index(ts, i)
+        meta = {
+            "observation_size": algo.env.observation_size,
+            "action_size": algo.env.action_size,
+            "hidden_sizes": list(cfg.policy_hidden),
+            "activation": cfg.activation,
+            "env": dataclasses.asdict(algo.env.config),
+            "trained_on": {"scenario": r.config.scenario, "seed": r.config.seed, "env_steps": int(single.env_steps)},
+        }
+        policy_io.export(
+            r.path / "policy", jax.device_get(single.params.policy), jax.device_get(single.normalizer), meta
+        )
+        plot_curves(r.path)
+        final = {k: float(v) for k, v in r.rows[-1].items()}
+        final["wall_s"] = wall_base + time.perf_counter() - t_start
+        (r.path / "final.json").write_text(json.dumps(final, indent=2) + "\n")
+        finals.append(final)
+    return finals
+
+
+class _StopOnCtrlC:
+    """The first Ctrl-C asks the loop to stop after the current evaluation, so a checkpoint
+    is never interrupted half-way; a second one interrupts at once."""
+
+    def __init__(self, log: Callable[[str], None]):
+        self.log = log
+        self.requested = False
+        self._previous: Any = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.log("Ctrl-C: stopping after the current evaluation (Ctrl-C again to stop now)")
+
+    def __enter__(self) -> _StopOnCtrlC:
+        if threading.current_thread() is threading.main_thread():  # signals reach only the main thread
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)

@@ -1,0 +1,140 @@
+"""Train one shared PPO policy on 30 Kuka arms, some of them perturbed.
+
+    python train.py --scenario IV25            # the paper's experiment (4M env steps)
+    python train.py --scenario base --preset fast
+    python train.py --scenario IV25 --describe # which robots are perturbed, and how
+    python train.py --resume runs/IV25-s0-...  # continue an interrupted run
+
+Everything lands in --out (default runs/<scenario>-s<seed>-<timestamp>); see
+kuka_mjx/runs/loop.py for the layout. The command is also installed as `kuka-train`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from kuka_mjx import cli
+from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.reach import ACTION_MODES
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from kuka_mjx.runs.config import PRESETS
+
+    p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    # Every option defaults to None so that --resume can tell given options from defaults.
+    p.add_argument(
+        "--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)"
+    )
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--steps", type=cli.steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
+    p.add_argument("--robots", type=int, help="number of robots sharing the policy (default 30)")
+    p.add_argument("--magnitude", type=float, help="perturbation magnitude in metres (default 0.005; -large 0.015)")
+    p.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
+    )
+    p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="hyperparameters: default, paper (the paper's (40, 20) networks) or fast (2M steps) (default default)",
+    )
+    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
+    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
+    p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
+    p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")
+    p.add_argument("--describe", action="store_true", help="print the per-robot perturbation table and exit")
+    return p.parse_args(argv)
+
+
+_OPTION_FIELDS = {
+    "scenario": "scenario",
+    "seed": "seed",
+    "steps": "total_steps",
+    "robots": "robots",
+    "magnitude": "magnitude",
+    "action_mode": "action_mode",
+    "eval_every": "eval_every",
+    "eval_episodes": "eval_episodes",
+    "max_episode_steps": "max_episode_steps",
+}
+
+
+def build_config(args: argparse.Namespace) -> TrainConfig:
+    """The run's config from preset + options, validated; raises ValueError."""
+    config = cli.config_from_options(args, _OPTION_FIELDS, args.preset)
+    if config.total_steps <= 0:
+        raise ValueError(f"--steps must be > 0, got {config.total_steps}")
+    if config.eval_every <= 0 or config.eval_episodes <= 0 or config.max_episode_steps <= 0:
+        raise ValueError("--eval-every, --eval-episodes and --max-episode-steps must be > 0")
+    config.make_scenario()  # raises ValueError for bad scenario / robots / magnitude
+    return config
+
+
+def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
+    for opt, field in _OPTION_FIELDS.items():
+        value = getattr(args, opt)
+        if value is not None and value != getattr(saved, field):
+            flag = "--" + opt.replace("_", "-")
+            raise ValueError(f"{flag} {value} does not match the resumed run's {getattr(saved, field)}")
+    if args.preset is not None:
+        from kuka_mjx.runs.config import PRESETS
+
+        if dataclasses.replace(saved, **PRESETS[args.preset]) != saved:
+            raise ValueError(f"--preset {args.preset} does not match the resumed run's hyperparameters")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from kuka_mjx import runs as run_io
+
+    try:
+        if args.resume is not None:
+            if args.out is not None and args.out.resolve() != args.resume.resolve():
+                raise ValueError("--out cannot differ from --resume (a resumed run stays in its directory)")
+            config = run_io.load_resumable(args.resume)
+            _check_resume_matches(args, config)
+            out = args.resume
+            if run_io.is_complete(out) and not args.describe:
+                print(f"{out} is already complete (final.json); nothing to do")
+                return 0
+        else:
+            config = build_config(args)
+            if args.describe:
+                print(config.make_scenario().describe())
+                return 0
+            out = args.out or run_io.default_out_dir(config)
+            run_io.check_new_run_dir(out)
+        if args.describe:
+            print(config.make_scenario().describe())
+            return 0
+    except (ValueError, run_io.RunError) as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+
+    print(f"run directory: {out}")
+    run_io.enable_compilation_cache()
+    try:
+        final = run_io.train_runs([config], [out], resume=args.resume is not None)[0]
+    except KeyboardInterrupt:
+        print(f"interrupted; continue with: python train.py --resume {out}", file=sys.stderr)
+        return 130
+    except run_io.RunError as e:
+        print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"done in {final['wall_s']:.0f}s: success {final['all_success']:.2f} "
+        f"(clean {final['clean_success']:.2f}, perturbed {final['perturbed_success']:.2f}), "
+        f"score {final['all_score']:.0f}; policy in {out / 'policy'}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

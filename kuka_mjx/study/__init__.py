@@ -1,0 +1,1 @@
+"""Sweeps of many runs and the study report over their results."""

@@ -1,0 +1,1 @@
+"""Developer tools outside the training core: throughput benchmarks."""
