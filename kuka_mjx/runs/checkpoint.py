@@ -16,8 +16,7 @@ import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 from kuka_mjx.agents.ppo.train import PPO, TrainState
-from kuka_mjx.runs.config import RunError, config_from_json
-from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 
 
 def load_resumable(run_dir: Path) -> TrainConfig:
@@ -101,7 +100,9 @@ def restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainSta
 
 def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
     """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
-    abstract = jax.eval_shape(algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.observation_size))
+    abstract = jax.eval_shape(
+        algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.observation_size)
+    )
     return restore_newest(run_dir, manager(run_dir), abstract)
 
 

@@ -28,8 +28,8 @@ import jax
 
 from kuka_mjx import cli
 from kuka_mjx import runs as run_io
-from kuka_mjx.runs import GROUPS, RunError
 from kuka_mjx.agents.ppo.train import PPO
+from kuka_mjx.runs import GROUPS, RunError
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

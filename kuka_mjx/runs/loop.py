@@ -34,10 +34,9 @@ import orbax.checkpoint as ocp
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, write_digest
-from kuka_mjx.runs.config import RunError
+from kuka_mjx.runs.config import RunError, TrainConfig
 from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
 from kuka_mjx.runs.plots import plot_curves
-from kuka_mjx.runs.config import TrainConfig
 
 
 def _progress(runs: list[RunFiles], steps: int, total: int, rate: float, metrics: dict[str, np.ndarray]) -> str:
@@ -85,7 +84,9 @@ def train_runs(
         raise ValueError("runs batched together must differ only in scenario, magnitude and seed")
     cfg = configs[0]
     algo, init, update, evaluate = _compiled(cfg.static_key())
-    perts = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.observation_size) for c in configs])
+    perts = jax.tree.map(
+        lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.observation_size) for c in configs]
+    )
     keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
     runs = [RunFiles(Path(d), c) for d, c in zip(run_dirs, configs)]
     managers = [manager(r.path) for r in runs]

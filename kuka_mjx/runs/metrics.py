@@ -8,9 +8,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx.runs.config import config_to_json
-from kuka_mjx.runs.config import TrainConfig
-
+from kuka_mjx.runs.config import TrainConfig, config_to_json
 
 GROUPS = ("all", "clean", "perturbed")
 

@@ -17,9 +17,9 @@ import sys
 from pathlib import Path
 
 from kuka_mjx import cli
-from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.reach import ACTION_MODES
+from kuka_mjx.runs.config import TrainConfig
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -27,9 +27,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
     p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     # Every option defaults to None so that --resume can tell given options from defaults.
-    p.add_argument(
-        "--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)"
-    )
+    p.add_argument("--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)")
     p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("--steps", type=cli.steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
     p.add_argument("--robots", type=int, help="number of robots sharing the policy (default 30)")
