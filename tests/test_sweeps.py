@@ -18,6 +18,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.metrics import LOSS_FIELDS
 from kuka_mjx.study import report, sweep
 from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY
@@ -62,6 +63,11 @@ def _tolerance(field: str, row: dict[str, str], first: bool) -> dict[str, float]
     # reduction order) shows in it first: 1.6e-4 relative after two updates of (64, 64) nets.
     if field.endswith("_score_std"):
         return {"rel": 1e-3, "abs": 2e-3 * max(abs(float(row[field.removesuffix("_std")])), 1.0)}
+    # The losses (added with issue 15) are minibatch means of small differences (the clipped
+    # surrogate sits near 0), so reduction order moves them first: 3e-4 relative at the first
+    # evaluation. Compared like the KL, with an absolute floor of 0.25 % of a typical total loss.
+    if field in LOSS_FIELDS:
+        return {"rel": 5e-2, "abs": 1e-4}
     if first:
         return {"rel": 1e-4, "abs": 1e-6}
     return {"rel": 5e-2 if field in TRAINING_STATS else 1e-3, "abs": 1e-6}

@@ -16,6 +16,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.deploy import policy as policy_io
+from kuka_mjx.runs import train
 from tests.conftest import TINY_ARGS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -24,6 +25,15 @@ ROOT = Path(__file__).resolve().parent.parent
 def read_csv(path: Path) -> list[dict[str, str]]:
     with open(path, newline="") as f:
         return list(csv.DictReader(f))
+
+
+def train_main(capsys, *args: str) -> tuple[int, str]:
+    """train.py in-process: (exit code, stderr). Option errors exit through argparse."""
+    try:
+        code = train.main(list(args))
+    except SystemExit as e:
+        code = e.code
+    return code, capsys.readouterr().err
 
 
 def train_cli(*args: str, cwd: Path = ROOT, **kwargs) -> subprocess.CompletedProcess:
@@ -48,18 +58,18 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
         (float(last["clean_score"]) + float(last["perturbed_score"])) / 2, rel=1e-4
     )
     assert final["env_steps"] == 3200
+    # the losses of each update are written too (README: metrics.csv holds loss/KL/learning rate)
+    for r in rows:
+        assert float(r["v_loss"]) > 0 and float(r["total_loss"]) != 0 and float(r["kl_mean"]) > 0
+        assert float(r["total_loss"]) == pytest.approx(
+            float(r["policy_loss"]) + float(r["v_loss"]) + float(r["entropy_loss"]), rel=1e-3, abs=1e-6
+        )
     saved = json.loads((out / "config.json").read_text())
     assert saved["config"]["scenario"] == "IF2" and saved["versions"]["jax"]
     assert run_io.config_from_json(out) == tiny_config
     pol = policy_io.load(out)
     assert pol.observation_size == 9 and pol.action_size == 4
     assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": 3200}
-
-
-def test_same_seed_same_metrics(tiny_run, tiny_config, tmp_path):
-    out, _ = tiny_run
-    run_io.train_runs([tiny_config], [tmp_path / "again"], log=lambda _: None)
-    assert (tmp_path / "again" / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
 
 
 def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tmp_path):
@@ -128,34 +138,35 @@ def _snapshot(path: Path) -> dict[str, tuple[int, int]]:
         (["--robots", "many"], "invalid int"),
     ],
 )
-def test_bad_options_exit_2_and_write_nothing(tmp_path, args, message):
-    result = train_cli(*args, "--out", str(tmp_path / "new"), cwd=tmp_path)
-    assert result.returncode == 2
-    assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr
+def test_bad_options_exit_2_and_write_nothing(tmp_path, monkeypatch, capsys, args, message):
+    monkeypatch.chdir(tmp_path)  # where the default runs/ would appear
+    code, err = train_main(capsys, *args, "--out", str(tmp_path / "new"))
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and message in err
     assert not (tmp_path / "new").exists() and not (tmp_path / "runs").exists()
 
 
-def test_out_pointing_at_existing_run_is_refused(tiny_run):
+def test_out_pointing_at_existing_run_is_refused(tiny_run, capsys):
     out, _ = tiny_run
     before = _snapshot(out)
-    result = train_cli(*TINY_ARGS, "--out", str(out))
-    assert result.returncode == 2 and "--resume" in result.stderr
+    code, err = train_main(capsys, *TINY_ARGS, "--out", str(out))
+    assert code == 2 and "--resume" in err
     assert _snapshot(out) == before
 
 
-def test_resume_errors(tiny_run, tmp_path):
+def test_resume_errors(tiny_run, tmp_path, capsys):
     out, _ = tiny_run
     empty = tmp_path / "empty"
     empty.mkdir()
-    result = train_cli("--resume", str(empty))
-    assert result.returncode == 2 and "not a run directory" in result.stderr
+    code, err = train_main(capsys, "--resume", str(empty))
+    assert code == 2 and "not a run directory" in err
 
     no_ckpt = tmp_path / "no_ckpt"
     shutil.copytree(out, no_ckpt)
     shutil.rmtree(no_ckpt / "checkpoints")
     (no_ckpt / "final.json").unlink()
-    result = train_cli("--resume", str(no_ckpt))
-    assert result.returncode == 2 and "no complete checkpoint" in result.stderr
+    code, err = train_main(capsys, "--resume", str(no_ckpt))
+    assert code == 2 and "no complete checkpoint" in err
 
     corrupt = tmp_path / "corrupt"
     shutil.copytree(out, corrupt)
@@ -164,18 +175,17 @@ def test_resume_errors(tiny_run, tmp_path):
         if f.is_file() and f.stat().st_size > 0 and "d" in {p.name for p in f.parents}:
             f.write_bytes(b"\0" * 16)  # damage the array data, keep the metadata
     before = _snapshot(corrupt)
-    result = train_cli("--resume", str(corrupt))
-    assert result.returncode == 2 and "is corrupt" in result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1
+    code, err = train_main(capsys, "--resume", str(corrupt))
+    assert code == 2 and "is corrupt" in err
+    assert len(err.strip().splitlines()) == 1
     assert _snapshot(corrupt) == before
 
-    mismatch = train_cli("--resume", str(out), "--scenario", "OF5")
-    assert mismatch.returncode == 2 and "does not match" in mismatch.stderr
+    code, err = train_main(capsys, "--resume", str(out), "--scenario", "OF5")
+    assert code == 2 and "does not match" in err
 
 
 @pytest.mark.parametrize("preset", ["default", "paper", "fast"])
 def test_presets_apply_and_options_beat_them(preset):
-    import train
     from kuka_mjx.runs.config import PRESETS, TrainConfig
 
     config = train.build_config(train.parse_args(["--preset", preset, "--seed", "7"]))

@@ -16,7 +16,9 @@ GROUPS = ("all", "clean", "perturbed")
 EVAL_FIELDS = tuple(f"{g}_{m}" for g in GROUPS for m in ("score", "score_std", "success", "length"))
 
 
-TRAIN_FIELDS = ("train_episode_score", "train_success", "kl_mean", "learning_rate", "nonfinite_resets")
+# The losses are means over the update's minibatches (Brax's names); policy_dist_mean_std is the policy's std.
+LOSS_FIELDS = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "policy_dist_mean_std")
+TRAIN_FIELDS = ("train_episode_score", "train_success", "kl_mean", "learning_rate", "nonfinite_resets") + LOSS_FIELDS
 
 
 METRIC_FIELDS = ("env_steps", "updates") + EVAL_FIELDS + TRAIN_FIELDS

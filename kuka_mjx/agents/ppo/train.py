@@ -180,10 +180,20 @@ class PPO:
                 opt_state, metrics["kl_mean"], self.config.desired_kl, max_learning_rate=self.config.max_learning_rate
             )
             metrics["learning_rate"] = lr
+        else:  # a constant rate, reported all the same: metrics.csv has the column either way
+            metrics["learning_rate"] = jnp.asarray(self.config.learning_rate, jnp.float32)
         updates, opt_state = self.optimizer.update(grads, opt_state)
         params = optax.apply_updates(params, updates)
-        keep = ("total_loss", "policy_loss", "v_loss", "kl_mean", "learning_rate", "policy_dist_mean_std")
-        return (opt_state, params, normalizer), {k: metrics[k] for k in keep if k in metrics}
+        keep = (
+            "total_loss",
+            "policy_loss",
+            "v_loss",
+            "entropy_loss",
+            "kl_mean",
+            "learning_rate",
+            "policy_dist_mean_std",
+        )
+        return (opt_state, params, normalizer), {k: metrics[k] for k in keep}
 
     # -- evaluation ---------------------------------------------------------------
 
