@@ -46,18 +46,26 @@ def test_json_has_every_section(result):
     assert loaded["ppo"] == bench.SKIPPED_PPO
 
 
-def test_cmujoco_limit_is_single_thread_times_cores(result):
-    cmj = result[1]["cmujoco"]
+def test_cmujoco_rates_are_measured_on_this_machine(result):
+    loaded = result[1]
+    cmj = loaded["cmujoco"]
     assert cmj["single_thread_steps_per_s"] > 0 and cmj["multiprocess_steps_per_s"] > 0
-    assert cmj["limit_steps_per_s"] == pytest.approx(cmj["single_thread_steps_per_s"] * cmj["cores"])
+    assert cmj["cores"] == loaded["machine"]["cores"]  # the limit scales the core count this machine has
 
 
-def test_pybullet_measured_or_skipped_cleanly(result):
+def test_pybullet_measured_when_installed_else_skipped(result):
+    """Which branch is expected comes from the environment, not from the result itself."""
+    import importlib.util
+
+    installed = all(importlib.util.find_spec(m) is not None for m in ("gym", "pybullet", "pybullet_data"))
     pyb = result[1]["pybullet"]
-    if isinstance(pyb, str):
-        assert pyb == bench.SKIPPED_PYBULLET
-    else:
+    if installed:
+        assert isinstance(pyb, dict), f"pybullet is installed but the benchmark skipped it: {pyb!r}"
         assert pyb["steps"] > 0 and pyb["env_steps_per_s"] > 0 and pyb["step_only_steps_per_s"] > 0
+        assert "PyBullet KukaGymEnv, 1 process" in result[2]
+    else:
+        assert pyb == bench.SKIPPED_PYBULLET
+        assert bench.SKIPPED_PYBULLET in result[2]  # and the Markdown says so
 
 
 def test_env_rows_and_ratios(result):
@@ -75,7 +83,7 @@ def test_profile_parts(result):
     prof = result[1]["profile"]
     assert set(prof["parts"]) == set(TINY.profile_only)
     for part in prof["parts"].values():
-        assert part["ms_per_step"] >= 0 and part["label"]
+        assert part["label"] and part["compile_s"] > 0  # each part was compiled and timed on its own
         assert part["share_of_batch_step"] is None  # batch_step not in this plan
 
 
@@ -84,7 +92,6 @@ def test_markdown_tables(result):
     assert "| MJX reach env, 1 robot (base) |" in md
     assert "C MuJoCo limit" in md and "Ratios at 1 robot:" in md
     assert "IK + rate limit" in md
-    assert ("PyBullet KukaGymEnv, 1 process" in md) or (bench.SKIPPED_PYBULLET in md)
 
 
 def test_scenario_for_sizes():

@@ -28,12 +28,11 @@ def test_restored_state_reproduces_the_last_evaluation(tiny_run, tiny_config):
         assert float(last[field]) == pytest.approx(float(out[field]), rel=1e-5, abs=1e-6), field
 
 
-def test_cli_reports_each_group_with_its_episode_count(tiny_run, tmp_path):
+def test_cli_reports_each_group_with_its_episode_count(tiny_run, tmp_path, capsys):
     run_dir, _ = tiny_run
     out = tmp_path / "eval.json"
-    cmd = [sys.executable, "-m", "kuka_mjx.evaluate", str(run_dir), "--episodes", "3", "--json", str(out)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    assert evaluate.main([str(run_dir), "--episodes", "3", "--json", str(out)]) == 0
+    stdout = capsys.readouterr().out
     (row,) = json.loads(out.read_text())
     # IF2 on 4 robots: 2 clean and 2 perturbed, 3 episodes each
     assert (row["all"]["episodes"], row["clean"]["episodes"], row["perturbed"]["episodes"]) == (12, 6, 6)
@@ -42,7 +41,18 @@ def test_cli_reports_each_group_with_its_episode_count(tiny_run, tmp_path):
         assert row[g]["length"] > 0
     all_, clean, pert = row["all"], row["clean"], row["perturbed"]
     assert all_["score"] == pytest.approx((clean["score"] + pert["score"]) / 2, rel=1e-4)
-    assert str(run_dir) in proc.stdout and "n=12" in proc.stdout
+    assert str(run_dir) in stdout and "n=12" in stdout
+
+
+def test_module_entry_point_exits_2_on_bad_input(tmp_path):
+    """`python -m kuka_mjx.evaluate` (the README's command) reaches main and its error path."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "kuka_mjx.evaluate", str(tmp_path / "nope")], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"python -m kuka_mjx.evaluate: error: {tmp_path / 'nope'} is not a directory"
+    ]
 
 
 @pytest.mark.parametrize(

@@ -128,14 +128,21 @@ BAD_INPUTS = {
 
 
 @pytest.mark.parametrize("case", list(BAD_INPUTS))
-def test_bad_input_is_one_line_and_exit_2(exported_run, tmp_path, case):
+def test_bad_input_is_one_line_and_exit_2(exported_run, tmp_path, capsys, case):
+    """In-process through main(argv), except the GL cases: MuJoCo binds its GL backend at its
+    first import, so a different MUJOCO_GL needs a fresh interpreter."""
     damage, extra, env, expected = BAD_INPUTS[case]
     run = tmp_path / "run"
     shutil.copytree(exported_run.path, run)
     if damage is not None:
         damage(run)
-    proc = _cli(str(run), "--episodes", "1", "--max-steps", "2", *[a.format(tmp=tmp_path) for a in extra], env=env)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
+    argv = [str(run), "--episodes", "1", "--max-steps", "2", *[a.format(tmp=tmp_path) for a in extra]]
+    if env:
+        proc = _cli(*argv, env=env)
+        code, err = proc.returncode, proc.stderr
+    else:
+        code, err = rollout.main(argv), capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
     assert lines[0].startswith("error: ") and expected in lines[0]

@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from kuka_mjx import perturbations as pert
-
-ROOT = Path(__file__).resolve().parent.parent
+from kuka_mjx.runs import train
 
 
 def test_all_17_named_scenarios_build():
@@ -56,28 +51,21 @@ def test_bad_scenarios_raise(name, robots, magnitude, message):
         pert.scenario(name, robots, magnitude)
 
 
-def test_describe_prints_the_per_robot_table():
-    out = subprocess.run(
-        [sys.executable, "train.py", "--scenario", "IV25", "--describe"], cwd=ROOT, capture_output=True, text=True
-    )
-    assert out.returncode == 0, out.stderr
-    lines = out.stdout.strip().splitlines()
+def test_describe_prints_the_per_robot_table(capsys):
+    assert train.main(["--scenario", "IV25", "--describe"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
     assert "25 perturbed" in lines[0]
     rows = [line.split() for line in lines[2:]]
     assert len(rows) == 30
     assert rows[0][:2] == ["0", "clean"] and rows[29][:3] == ["29", "IV", "0.0050"]
+    assert " ".join(rows[29][3:]) == "obs += U[0.005, 0.01] (all, each step)"  # the KIND_TABLE row's text
 
 
-def test_unknown_scenario_is_a_one_line_usage_error(tmp_path):
-    out = subprocess.run(
-        [sys.executable, str(ROOT / "train.py"), "--scenario", "nope", "--out", str(tmp_path / "r")],
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-    )
-    assert out.returncode == 2
-    assert len(out.stderr.strip().splitlines()) == 1
-    assert "IV25" in out.stderr and "base" in out.stderr
+def test_unknown_scenario_is_a_one_line_usage_error(tmp_path, capsys):
+    assert train.main(["--scenario", "nope", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert "IV25" in err and "base" in err and "{IF,IV,OF,OV}<count>" in err
     assert not (tmp_path / "r").exists()
 
 
