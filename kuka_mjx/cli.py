@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from typing import Any, NoReturn
 
 
@@ -28,9 +27,9 @@ def steps(text: str) -> int:
 def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset: str | None) -> Any:
     """A TrainConfig from `preset` and the options that were given (None = not given).
 
-    `fields` maps option names to TrainConfig fields; given options beat the preset.
+    `fields` maps option names to TrainConfig's flat field names; given options beat the preset.
     """
     from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
 
     given = {field: getattr(args, opt) for opt, field in fields.items() if getattr(args, opt) is not None}
-    return dataclasses.replace(TrainConfig(), **{**PRESETS[preset or DEFAULT_PRESET], **given})
+    return TrainConfig.of(**{**PRESETS[preset or DEFAULT_PRESET], **given})

@@ -73,14 +73,13 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     from brax.training.acme import running_statistics, specs
 
     from kuka_mjx import runs as run_io
-    from kuka_mjx.agents.ppo.train import PPO
     from kuka_mjx.deploy import policy as policy_io
-    from kuka_mjx.runs.config import TrainConfig
+    from kuka_mjx.runs.config import TrainConfig, make_algo
 
     # A full-scale output layer (not training's near-zero init), so that some of these
     # random policies' means exceed [-1, 1] and the export is checked on clipped actions too.
-    config = TrainConfig(scenario="OF1", robots=2, total_steps=1000, init_mean_scale=1.0)
-    algo = PPO(config)
+    config = TrainConfig.of(scenario="OF1", robots=2, total_steps=1000, init_mean_scale=1.0)
+    algo = make_algo(config)
     params = algo.networks.policy_network.init(jax.random.PRNGKey(0))
     size = algo.env.observation_size
     normalizer = running_statistics.init_state(specs.Array((size,), jnp.dtype("float32")))
@@ -93,8 +92,8 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     meta = {
         "observation_size": algo.env.observation_size,
         "action_size": algo.env.action_size,
-        "hidden_sizes": list(config.policy_hidden),
-        "activation": config.activation,
+        "hidden_sizes": list(config.ppo.policy_hidden),
+        "activation": config.ppo.activation,
         "env": dataclasses.asdict(algo.env.config),
         "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": 0},
     }
@@ -120,7 +119,7 @@ TINY_ARGS = [
 def tiny_config():
     from kuka_mjx.runs.config import TrainConfig
 
-    return TrainConfig(**TINY)
+    return TrainConfig.of(**TINY)
 
 
 @pytest.fixture(scope="session")

@@ -11,14 +11,14 @@ import jax
 import pytest
 
 from kuka_mjx import runs as run_io
-from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.runs import evaluate
+from kuka_mjx.runs.config import make_algo
 
 
 def test_restored_state_reproduces_the_last_evaluation(tiny_run, tiny_config):
     """Restore + PPO.evaluate with training's own key gives the run's last metrics.csv row."""
     run_dir, _ = tiny_run
-    algo = PPO(tiny_config)
+    algo = make_algo(tiny_config)
     ts = run_io.restore_latest(run_dir, algo, tiny_config)
     key = jax.random.fold_in(jax.random.PRNGKey(tiny_config.seed), ts.updates)
     out = jax.device_get(jax.jit(algo.evaluate)(ts, key))

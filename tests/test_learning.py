@@ -11,7 +11,7 @@ from kuka_mjx.runs.metrics import LOSS_FIELDS
 
 def test_constant_learning_rate_runs_and_reports_it(tmp_path):
     """adaptive_kl=False used to crash at the first evaluation (no learning_rate to write)."""
-    config = run_io.TrainConfig(
+    config = run_io.TrainConfig.of(
         scenario="OF1", robots=2, total_steps=640, eval_every=320, eval_episodes=1, max_episode_steps=20,
         adaptive_kl=False, learning_rate=3e-4, unrolls_per_update=8,
     )  # fmt: skip

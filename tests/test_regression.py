@@ -29,6 +29,6 @@ if __name__ == "__main__":
     from kuka_mjx.runs.config import TrainConfig
 
     with tempfile.TemporaryDirectory() as tmp:
-        runs.train_runs([TrainConfig(**TINY)], [Path(tmp) / "tiny"], log=lambda _: None)
+        runs.train_runs([TrainConfig.of(**TINY)], [Path(tmp) / "tiny"], log=lambda _: None)
         FIXTURE.write_text((Path(tmp) / "tiny" / "metrics.csv").read_text())
     print(f"wrote {FIXTURE}")

@@ -39,7 +39,7 @@ TRAINING_STATS = {"kl_mean", "learning_rate", "nonfinite_resets"}
 
 
 def tiny(scenario: str, seed: int) -> TrainConfig:
-    return TrainConfig(**{**TINY, "scenario": scenario, "seed": seed})
+    return TrainConfig.of(**{**TINY, "scenario": scenario, "seed": seed})
 
 
 def cli(argv: list[str]) -> tuple[int, str, str]:

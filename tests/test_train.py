@@ -51,7 +51,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
     for r in rows:  # the clean and the perturbed group are both reported
         for group in ("all", "clean", "perturbed"):
             assert 0.0 <= float(r[f"{group}_success"]) <= 1.0
-            assert 0 < float(r[f"{group}_length"]) <= tiny_config.max_episode_steps
+            assert 0 < float(r[f"{group}_length"]) <= tiny_config.env.max_episode_steps
     # 'all' is the robot-weighted mean of the two groups (2 clean, 2 perturbed)
     last = rows[-1]
     assert float(last["all_score"]) == pytest.approx(
@@ -190,10 +190,10 @@ def test_presets_apply_and_options_beat_them(preset):
 
     config = train.build_config(train.parse_args(["--preset", preset, "--seed", "7"]))
     for field, value in PRESETS[preset].items():
-        assert getattr(config, field) == value
+        assert config.get(field) == value
     assert config.seed == 7
-    untouched = {f for f in TrainConfig.__dataclass_fields__ if f not in PRESETS[preset] and f != "seed"}
-    assert all(getattr(config, f) == getattr(TrainConfig(), f) for f in untouched)
+    untouched = {f for f in TrainConfig().flat() if f not in PRESETS[preset] and f != "seed"}
+    assert all(config.get(f) == TrainConfig().get(f) for f in untouched)
     given = train.build_config(train.parse_args(["--preset", preset, "--steps", "1e5"]))
     assert given.total_steps == 100_000
     assert train.build_config(train.parse_args([])) == train.build_config(train.parse_args(["--preset", "default"]))

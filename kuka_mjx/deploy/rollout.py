@@ -66,7 +66,9 @@ def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachCo
     """The task the policy was trained on (policy.json "env"), checked against the policy's sizes."""
     from kuka_mjx.envs.reach import ACTION_MODES, OBS_SIZE, ReachConfig
 
-    env = policy.meta.get("env") or {"action_mode": run_config.get("action_mode", "full")}
+    # config.json nests the task's config under "env" (flat before issue 15)
+    run_env = run_config.get("env") if isinstance(run_config.get("env"), dict) else run_config
+    env = policy.meta.get("env") or {"action_mode": run_env.get("action_mode", "full")}
     fields = {f.name for f in dataclasses.fields(ReachConfig)}
     try:
         config = ReachConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in env.items() if k in fields})

@@ -1,4 +1,5 @@
-"""A run's config on disk (config.json, with package versions) and its directory rules."""
+"""A run's config (TrainConfig = run settings + the task's ReachConfig + PPOConfig), presets,
+config.json (with package versions) and the run directory's rules."""
 
 from __future__ import annotations
 
@@ -7,57 +8,67 @@ import datetime
 import importlib.metadata
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.envs.reach import IIWA14_MAX_JOINT_SPEED, ReachConfig
+from kuka_mjx.agents.ppo.config import PPOConfig
+from kuka_mjx.envs.reach import ReachConfig
+
+if TYPE_CHECKING:
+    from kuka_mjx.agents.ppo.train import PPO
 
 
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
-    """One training run. Defaults: the paper's released configuration where Brax allows,
-    except the network width (the `paper` preset restores it; README, "Learning")."""
+    """One training run: which robots and scenario, how long, how it is evaluated, plus the
+    task's config (`env`, a ReachConfig: its defaults are the task's own) and PPO's (`ppo`).
+
+    Options and presets name fields flat (`max_episode_steps`, `policy_hidden`): every name
+    belongs to exactly one of the three parts, and `of` / `with_fields` / `get` find it.
+    """
 
     scenario: str = "IV25"
     robots: int = 30
     magnitude: float | None = None
     seed: int = 0
     total_steps: int = 4_000_000
-    action_mode: str = "full"
-    max_episode_steps: int = 1200
-    max_joint_speed: tuple[float, ...] = IIWA14_MAX_JOINT_SPEED
-    # PPO (the paper: TF-Agents KL-penalty PPO; here Brax's clipped PPO, see README)
-    learning_rate: float = 1e-4
-    adaptive_kl: bool = True  # Brax's ADAPTIVE_KL schedule, nearest to the paper's KL target
-    desired_kl: float = 0.01
-    max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
-    discounting: float = 0.995
-    gae_lambda: float = 0.95
-    clipping_epsilon: float = 0.2
-    entropy_cost: float = 0.0
-    reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
-    max_grad_norm: float = 1.0
-    unroll_length: int = 20
-    unrolls_per_update: int = 8  # sequences per robot per update
-    num_minibatches: int = 4
-    update_epochs: int = 4
-    # Wider than the paper's (40, 20) (`--preset paper`): on `base`, six seeds of those ended
-    # at 0.77 mean success, one never learning; (64, 64) at 0.95 (README, "Learning").
-    policy_hidden: tuple[int, ...] = (64, 64)
-    value_hidden: tuple[int, ...] = (64, 64)
-    activation: str = "tanh"
-    init_log_std: float = -1.0
-    # Scale of the policy's output layer at init: near zero, so the first policy does not
-    # push every robot's (unobserved, accumulating) target off to one workspace corner.
-    init_mean_scale: float = 0.01
-    # evaluation and bookkeeping
     eval_every: int = 400_000  # env steps
     eval_episodes: int = 2  # deterministic episodes per robot per evaluation
     checkpoint_every: int = 1  # evaluations
+    env: ReachConfig = dataclasses.field(default_factory=ReachConfig)
+    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+
+    @classmethod
+    def of(cls, **fields: Any) -> TrainConfig:
+        """The defaults with `fields` (flat names) replaced."""
+        return cls().with_fields(**fields)
+
+    def with_fields(self, **fields: Any) -> TrainConfig:
+        """A copy with `fields` (flat names, e.g. max_episode_steps=150) replaced."""
+        parts: dict[str, dict[str, Any]] = {"": {}, "env": {}, "ppo": {}}
+        for name, value in fields.items():
+            if name not in _PART:
+                raise TypeError(f"TrainConfig has no field {name!r}")
+            parts[_PART[name]][name] = value
+        return dataclasses.replace(
+            self,
+            **parts[""],
+            env=dataclasses.replace(self.env, **parts["env"]),
+            ppo=dataclasses.replace(self.ppo, **parts["ppo"]),
+        )
+
+    def get(self, name: str) -> Any:
+        """A field's value by its flat name."""
+        part = _PART[name]
+        return getattr(getattr(self, part) if part else self, name)
+
+    def flat(self) -> dict[str, Any]:
+        """Every field by its flat name."""
+        return {name: self.get(name) for name in _PART}
 
     @property
     def steps_per_update(self) -> int:
-        return self.robots * self.unroll_length * self.unrolls_per_update
+        return self.robots * self.ppo.unroll_length * self.ppo.unrolls_per_update
 
     @property
     def num_updates(self) -> int:
@@ -67,28 +78,38 @@ class TrainConfig:
     def updates_per_eval(self) -> int:
         return max(1, min(self.num_updates, round(self.eval_every / self.steps_per_update)))
 
-    def reach_config(self) -> ReachConfig:
-        return ReachConfig(
-            action_mode=self.action_mode,  # type: ignore[arg-type]
-            max_episode_steps=self.max_episode_steps,
-            max_joint_speed=self.max_joint_speed,
-        )
-
     def make_scenario(self) -> pert.Scenario:
         return pert.scenario(self.scenario, self.robots, self.magnitude)
 
-    def static_key(self) -> tuple[Any, ...]:
-        """What must agree for runs to share one compiled program (all but seed/scenario)."""
-        d = dataclasses.asdict(self)
-        for k in ("scenario", "magnitude", "seed"):
-            d.pop(k)
-        return tuple(sorted(d.items()))
+    def static_key(self) -> TrainConfig:
+        """What must agree for runs to share one compiled program: all but seed and scenario."""
+        return dataclasses.replace(self, scenario="base", magnitude=None, seed=0)
+
+
+_TOP = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "ppo"))
+# flat name -> the part that holds it ("" for TrainConfig's own fields)
+_PART: dict[str, str] = {
+    **{n: "" for n in _TOP},
+    **{f.name: "env" for f in dataclasses.fields(ReachConfig)},
+    **{f.name: "ppo" for f in dataclasses.fields(PPOConfig)},
+}
+assert len(_PART) == len(_TOP) + len(dataclasses.fields(ReachConfig)) + len(dataclasses.fields(PPOConfig)), (
+    "a field name is shared between TrainConfig, ReachConfig and PPOConfig"
+)
+
+
+def make_algo(config: TrainConfig) -> PPO:
+    """The algorithm of `config`: PPO on the reach task (envs.make), evaluating config.eval_episodes."""
+    from kuka_mjx import envs
+    from kuka_mjx.agents.ppo.train import PPO
+
+    return PPO(config.ppo, envs.make("reach", config.env), config.eval_episodes)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     # Every hyperparameter the paper gives, its (40, 20) networks included.
-    "paper": {"policy_hidden": (40, 20), "value_hidden": (40, 20)},
+    "paper": {"policy_hidden": (40, 20), "value_hidden": (40, 20)},  # flat names: TrainConfig.with_fields
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
@@ -117,10 +138,10 @@ def config_to_json(config: TrainConfig) -> dict[str, Any]:
 
 
 def config_from_json(path: Path) -> TrainConfig:
+    """The run's config.json: nested (env, ppo) as written now, or flat as before issue 15."""
     raw = json.loads((path / "config.json").read_text())["config"]
-    fields = {f.name: f for f in dataclasses.fields(TrainConfig)}
-    kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in raw.items() if k in fields}
-    return TrainConfig(**kwargs)
+    flat = {**raw, **raw.get("env", {}), **raw.get("ppo", {})} if isinstance(raw.get("env"), dict) else raw
+    return TrainConfig.of(**{k: tuple(v) if isinstance(v, list) else v for k, v in flat.items() if k in _PART})
 
 
 def is_complete(run_dir: Path) -> bool:

@@ -28,8 +28,8 @@ import jax
 
 from kuka_mjx import cli
 from kuka_mjx import runs as run_io
-from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.runs import GROUPS, RunError
+from kuka_mjx.runs.config import make_algo
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -49,7 +49,7 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
         raise RunError("runs evaluated together must share one configuration (all but scenario and seed)")
-    algo = PPO(dataclasses.replace(configs[0], eval_episodes=episodes))
+    algo = make_algo(dataclasses.replace(configs[0], eval_episodes=episodes))
     evaluate = jax.jit(algo.evaluate)
     results = []
     for run_dir, config in zip(run_dirs, configs):

@@ -34,7 +34,7 @@ import orbax.checkpoint as ocp
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, write_digest
-from kuka_mjx.runs.config import RunError, TrainConfig
+from kuka_mjx.runs.config import RunError, TrainConfig, make_algo
 from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
 from kuka_mjx.runs.plots import plot_curves
 
@@ -55,13 +55,13 @@ def _progress(runs: list[RunFiles], steps: int, total: int, rate: float, metrics
 
 
 @functools.lru_cache(maxsize=4)
-def _compiled(static_key: tuple[Any, ...]) -> tuple[PPO, Callable, Callable, Callable]:
+def _compiled(static_key: TrainConfig) -> tuple[PPO, Callable, Callable, Callable]:
     """The algorithm and its jitted, run-vmapped programs, shared by every batch of one config.
 
     Seed, scenario and magnitude are data, so runs differing only in them reuse the same
     compiled programs within a process (and the persistent compilation cache across).
     """
-    algo = PPO(TrainConfig(**dict(static_key)))
+    algo = make_algo(static_key)
     init = jax.jit(jax.vmap(algo.init))
     update = jax.jit(jax.vmap(algo.train_updates, in_axes=(0, None)))
     evaluate = jax.jit(jax.vmap(algo.evaluate))
@@ -150,8 +150,8 @@ def train_runs(
         meta = {
             "observation_size": algo.env.observation_size,
             "action_size": algo.env.action_size,
-            "hidden_sizes": list(cfg.policy_hidden),
-            "activation": cfg.activation,
+            "hidden_sizes": list(cfg.ppo.policy_hidden),
+            "activation": cfg.ppo.activation,
             "env": dataclasses.asdict(algo.env.config),
             "trained_on": {"scenario": r.config.scenario, "seed": r.config.seed, "env_steps": int(single.env_steps)},
         }

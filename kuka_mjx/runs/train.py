@@ -12,7 +12,6 @@ kuka_mjx/runs/loop.py for the layout. The command is also installed as `kuka-tra
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -69,7 +68,7 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
     config = cli.config_from_options(args, _OPTION_FIELDS, args.preset)
     if config.total_steps <= 0:
         raise ValueError(f"--steps must be > 0, got {config.total_steps}")
-    if config.eval_every <= 0 or config.eval_episodes <= 0 or config.max_episode_steps <= 0:
+    if config.eval_every <= 0 or config.eval_episodes <= 0 or config.env.max_episode_steps <= 0:
         raise ValueError("--eval-every, --eval-episodes and --max-episode-steps must be > 0")
     config.make_scenario()  # raises ValueError for bad scenario / robots / magnitude
     return config
@@ -78,13 +77,13 @@ def build_config(args: argparse.Namespace) -> TrainConfig:
 def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
     for opt, field in _OPTION_FIELDS.items():
         value = getattr(args, opt)
-        if value is not None and value != getattr(saved, field):
+        if value is not None and value != saved.get(field):
             flag = "--" + opt.replace("_", "-")
-            raise ValueError(f"{flag} {value} does not match the resumed run's {getattr(saved, field)}")
+            raise ValueError(f"{flag} {value} does not match the resumed run's {saved.get(field)}")
     if args.preset is not None:
         from kuka_mjx.runs.config import PRESETS
 
-        if dataclasses.replace(saved, **PRESETS[args.preset]) != saved:
+        if saved.with_fields(**PRESETS[args.preset]) != saved:
             raise ValueError(f"--preset {args.preset} does not match the resumed run's hyperparameters")
 
 

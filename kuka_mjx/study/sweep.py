@@ -143,11 +143,8 @@ def split_complete(runs: Sequence[Run]) -> tuple[list[Run], list[Run]]:
         except (OSError, ValueError, TypeError, KeyError) as e:
             raise SweepError(f"{r.path} is complete but its config.json is unreadable: {e}") from e
         if saved != r.config:
-            diff = ", ".join(
-                f"{f.name} {getattr(saved, f.name)!r} (asked {getattr(r.config, f.name)!r})"
-                for f in dataclasses.fields(TrainConfig)
-                if getattr(saved, f.name) != getattr(r.config, f.name)
-            )
+            asked = r.config.flat()
+            diff = ", ".join(f"{k} {v!r} (asked {asked[k]!r})" for k, v in saved.flat().items() if v != asked[k])
             raise SweepError(f"{r.path} was trained with a different config: {diff}; use another --out")
         done.append(r)
     return done, todo

@@ -52,10 +52,9 @@ import numpy as np
 from mujoco import mjx
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.envs.reach import ASSET, ReachEnv, load_model
 from kuka_mjx.envs.wrappers import training_env
-from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.config import TrainConfig, make_algo
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "numpy", "pybullet", "gym")
 # Targets of the foundation issue, at 1024 robots.
@@ -359,7 +358,7 @@ def measure_ppo(plan: Plan, seed: int = 0) -> dict[str, Any]:
     """
     t0 = time.perf_counter()
     cfg = TrainConfig(scenario="IV25", robots=plan.ppo_robots, seed=seed)
-    algo = PPO(cfg)
+    algo = make_algo(cfg)
     construct_s = time.perf_counter() - t0
     perts = jax.tree.map(lambda x: x[None], cfg.make_scenario().stacked(algo.env.observation_size))
     keys = jax.random.PRNGKey(seed)[None]

@@ -18,6 +18,7 @@ import flax
 import jax
 import jax.numpy as jnp
 import optax
+from brax.envs.base import Env
 from brax.training import acting, gradients
 from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
@@ -25,10 +26,9 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.agents.ppo.networks import make_networks
-from kuka_mjx.envs.reach import ReachEnv
 from kuka_mjx.envs.wrappers import RobotBatch, perturbations_of, training_env
-from kuka_mjx.runs.config import TrainConfig
 
 
 @flax.struct.dataclass
@@ -50,11 +50,16 @@ def _strong(tree: Any) -> Any:
 
 
 class PPO:
-    """The algorithm for one static configuration; all methods are pure and vmappable."""
+    """The algorithm for one static configuration; all methods are pure and vmappable.
 
-    def __init__(self, config: TrainConfig):
+    `env` is a single-robot task (kuka_mjx.envs); PPO batches and auto-resets it with
+    kuka_mjx.envs.wrappers and evaluates `eval_episodes` deterministic episodes per robot.
+    """
+
+    def __init__(self, config: PPOConfig, env: Env, eval_episodes: int):
         self.config = config
-        self.env = ReachEnv(config.reach_config())
+        self.env = env
+        self.eval_episodes = eval_episodes
         self.networks = make_networks(
             self.env.observation_size,
             self.env.action_size,
@@ -166,7 +171,7 @@ class PPO:
             normalizer=normalizer,
             env_state=env_state,
             rng=rng,
-            env_steps=ts.env_steps + cfg.steps_per_update,
+            env_steps=ts.env_steps + data.reward.size,  # every robot's steps of this update
             updates=ts.updates + 1,
         )
         return ts, metrics
@@ -200,11 +205,11 @@ class PPO:
     def evaluate(self, ts: TrainState, rng: jax.Array) -> dict[str, jax.Array]:
         """Deterministic episodes with fresh blocks, each robot under its own perturbation.
 
-        Every robot runs `eval_episodes` episodes; scores, success and lengths are
+        Every robot runs `self.eval_episodes` episodes; scores, success and lengths are
         reported for all robots and for the clean and perturbed groups separately.
         """
-        cfg = self.config
-        copies = jax.tree.map(lambda x: jnp.concatenate([x] * cfg.eval_episodes), perturbations_of(ts.env_state))
+        episodes = self.eval_episodes
+        copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations_of(ts.env_state))
         batch = RobotBatch(self.env, copies)  # no auto-reset: each robot's episode ends once
         state = batch.reset(rng)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
@@ -213,7 +218,7 @@ class PPO:
 
         def cond(c: tuple[Any, ...]) -> jax.Array:
             _, active, *_, t = c
-            return (active.sum() > 0) & (t < cfg.max_episode_steps)
+            return (active.sum() > 0) & (t < self.env.config.max_episode_steps)
 
         def body(c: tuple[Any, ...]) -> tuple[Any, ...]:
             state, active, score, length, success, t = c

@@ -1,0 +1,38 @@
+"""PPO's own hyperparameters: the algorithm, its rollouts and its networks — nothing about the task."""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    """Brax's clipped PPO as the study runs it (the paper: TF-Agents KL-penalty PPO, see README).
+
+    Defaults are the paper's released configuration where Brax allows, except the network width
+    (the `paper` preset restores it; README, "Learning").
+    """
+
+    learning_rate: float = 1e-4
+    adaptive_kl: bool = True  # Brax's ADAPTIVE_KL schedule, nearest to the paper's KL target
+    desired_kl: float = 0.01
+    max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
+    discounting: float = 0.995
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    entropy_cost: float = 0.0
+    reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
+    max_grad_norm: float = 1.0
+    unroll_length: int = 20
+    unrolls_per_update: int = 8  # sequences per robot per update
+    num_minibatches: int = 4
+    update_epochs: int = 4
+    # Wider than the paper's (40, 20) (`--preset paper`): on `base`, six seeds of those ended
+    # at 0.77 mean success, one never learning; (64, 64) at 0.95 (README, "Learning").
+    policy_hidden: tuple[int, ...] = (64, 64)
+    value_hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    init_log_std: float = -1.0
+    # Scale of the policy's output layer at init: near zero, so the first policy does not
+    # push every robot's (unobserved, accumulating) target off to one workspace corner.
+    init_mean_scale: float = 0.01
