@@ -85,7 +85,10 @@ def _tensorboard(path: Path, row: dict[str, Any], skip: set[str]) -> None:
     without robots (base has no perturbed ones) has only nan, which metrics.csv keeps."""
     from tensorboardX import SummaryWriter
 
-    with SummaryWriter(str(path / "tb")) as w:
+    # One events file per evaluation, named by its step: tensorboardX names files by the
+    # second, so two evaluations within one second would overwrite each other's file
+    # (zero-padded: the names sort in step order).
+    with SummaryWriter(str(path / "tb"), filename_suffix=f".{int(row['env_steps']):012d}") as w:
         for k in EVAL_FIELDS + TRAIN_FIELDS:
             if k.split("_")[0] not in skip:
                 w.add_scalar(k, float(row[k]), int(row["env_steps"]))
