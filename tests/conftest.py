@@ -19,11 +19,22 @@ import pytest  # noqa: E402
 
 from kuka_mjx.envs.reach import ReachEnv  # noqa: E402
 from kuka_mjx.envs.wrappers import perturbations_of, training_env  # noqa: E402
+from kuka_mjx.runs.config import PRESETS  # noqa: E402
 
 
 @pytest.fixture(scope="session")
 def env() -> ReachEnv:
     return ReachEnv()
+
+
+@pytest.fixture(scope="session")
+def dynamic_env() -> ReachEnv:
+    """The MuJoCo-servo arm at the LBR iiwa's rated joint speeds (round one's default arm)."""
+    from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig
+
+    env = ReachEnv(ReachConfig(arm="dynamic", max_joint_speed=JOINT_SPEEDS["rated"]))
+    env.jit_reset, env.jit_step = jax.jit(env.reset), jax.jit(env.step)
+    return env
 
 
 @pytest.fixture(scope="session")
@@ -101,7 +112,10 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     return ExportedRun(path, algo, params, normalizer)
 
 
+# Round one's configuration (`--preset legacy`): its 20-step unrolls make 5 updates from
+# 3200 steps, and tests/data/tiny_metrics.csv pins its numbers.
 TINY = {
+    **PRESETS["legacy"],
     "scenario": "IF2",
     "robots": 4,
     "total_steps": 3200,  # 5 updates of 4 robots x 20 steps x 8 unrolls
@@ -110,7 +124,7 @@ TINY = {
     "max_episode_steps": 150,
 }
 TINY_ARGS = [
-    "--scenario", "IF2", "--robots", "4", "--steps", "3200", "--eval-every", "1280",
+    "--preset", "legacy", "--scenario", "IF2", "--robots", "4", "--steps", "3200", "--eval-every", "1280",
     "--eval-episodes", "1", "--max-episode-steps", "150",
 ]  # fmt: skip
 

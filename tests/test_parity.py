@@ -55,17 +55,29 @@ def _twin_runs(
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-# Deterministic perturbations only: IV/OV noise comes from jax keys in MJX, numpy here.
-@pytest.mark.parametrize("scenario, robot", [("base", 0), ("OF5", ROBOTS - 1), ("IF5", ROBOTS - 1)])
-def test_mjx_and_mujoco_agree_over_200_steps(env, env_reset, env_step, scenario, robot):
-    run = _twin_runs(env, env_reset, env_step, scenario, robot)
+def _assert_twins_agree(run: dict[str, np.ndarray]) -> None:
+    # 10 um: float32 MJX against float64 C MuJoCo accumulates ~4 um of joint-angle rounding
+    # over 200 steps on the original-speed arm (measured; ~1 um at rated speeds).
     tip_err = np.linalg.norm(run["tip_mjx"] - run["tip_mj"], axis=1)
-    assert tip_err.max() < 1e-3, f"fingertips differ by up to {tip_err.max():.2e} m"
+    assert tip_err.max() < 1e-5, f"fingertips differ by up to {tip_err.max():.2e} m"
     assert np.abs(run["r_mjx"] - run["r_mj"]).max() < 1e-3
     assert np.abs(run["obs_mjx"] - run["obs_mj"]).max() < 1e-4
     np.testing.assert_array_equal(run["d_mjx"], run["d_mj"])
     # The comparison means something only if the arm really travelled.
     assert np.linalg.norm(run["tip_mj"] - run["tip_mj"][0], axis=1).max() > 0.03
+
+
+# Deterministic perturbations only: IV/OV noise comes from jax keys in MJX, numpy here.
+@pytest.mark.parametrize("scenario, robot", [("base", 0), ("OF5", ROBOTS - 1), ("IF5", ROBOTS - 1)])
+def test_mjx_and_mujoco_agree_over_200_steps(env, env_reset, env_step, scenario, robot):
+    assert env.config.arm == "kinematic"
+    _assert_twins_agree(_twin_runs(env, env_reset, env_step, scenario, robot))
+
+
+def test_dynamic_arm_twins_agree_over_200_steps(dynamic_env):
+    """The MuJoCo-servo arm (--arm dynamic) at the real arm's rated joint speeds."""
+    env = dynamic_env
+    _assert_twins_agree(_twin_runs(env, env.jit_reset, env.jit_step, "OF5", ROBOTS - 1))
 
 
 M = pert.DEFAULT_MAGNITUDE
@@ -112,6 +124,7 @@ def test_fingertip_jacobian_is_mujocos():
         s = sim.ids.read(d)
         jac = ik.site_jacobian(s["fingertip_pos"], s["joint_anchor"], s["joint_axis"], np)
         jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_comPos(m, d)  # mj_jacSite reads the com frames; the kinematic arm's step skips them
         mujoco.mj_jacSite(m, d, jacp, jacr, sim.ids.fingertip)
         np.testing.assert_allclose(jac, np.vstack([jacp, jacr])[:, : sim.ids.nq_arm], atol=1e-12)
 

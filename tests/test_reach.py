@@ -22,7 +22,9 @@ def test_ik_tracks_commanded_displacement(env, env_reset, env_step):
     start = fingertip(env, state)
     for _ in range(20):  # 20 x dx = +1 commands +0.1 m
         state = env_step(state, jnp.array([1.0, 0.0, 0.0, 0.0]))
-    for _ in range(200):  # the arm's joint-speed limit lags the target: let it settle
+    # The joints' 0.35 rad/s caps lag the target, and capping each joint on its own bends the
+    # path (the fingertip first dips ~6 cm): ~300 steps to arrive, as the original's arm.
+    for _ in range(400):
         state = env_step(state, jnp.zeros(4))
     moved = fingertip(env, state) - start
     assert moved[0] == pytest.approx(0.1, rel=0.1)
@@ -80,11 +82,12 @@ def test_nonfinite_robot_is_reset_alone(batch_reset, batch_step):
     perts = pert.scenario("base", robots=N).stacked(OBS_SIZE)
     state = batch_reset(jax.random.PRNGKey(4), perts)
     data = state.pipeline_state
-    state = state.replace(pipeline_state=data.replace(qvel=data.qvel.at[2].set(jnp.nan)))
+    # qpos: the kinematic arm recomputes qvel from it every step, so a nan there would not last.
+    state = state.replace(pipeline_state=data.replace(qpos=data.qpos.at[2].set(jnp.nan)))
     state = batch_step(state, jnp.zeros((N, 4)))
     assert np.asarray(state.metrics["nonfinite"]).tolist() == [0.0, 0.0, 1.0, 0.0]
     assert np.isfinite(np.asarray(state.obs)).all() and np.isfinite(np.asarray(state.reward)).all()
-    assert np.isfinite(np.asarray(state.pipeline_state.qvel)).all()
+    assert np.isfinite(np.asarray(state.pipeline_state.qpos)).all()
     assert float(state.info["truncation"][2]) == 1.0 and float(state.reward[2]) == 0.0
 
 
@@ -153,9 +156,11 @@ def test_workspace_clamps_the_target_and_lets_it_come_back(env, env_reset, env_s
     np.testing.assert_allclose(back - target, [-cfg.max_step, cfg.max_step, cfg.max_step], atol=1e-6)
 
 
-def test_joint_speed_cap_holds_and_binds(env, env_reset, env_step):
-    """Joint targets move at most max_joint_speed x dt per physics step; a full-speed command asks
-    for more, so the cap is what limits it (and the whole step is scaled, keeping its direction)."""
+def test_dynamic_arm_joint_speed_cap_holds_and_binds(dynamic_env):
+    """Dynamic arm: joint targets move at most max_joint_speed x dt per physics step; a full-speed
+    command asks for more, so the cap is what limits it (the whole step is scaled, keeping its
+    direction). The kinematic arm's per-joint cap: tests/test_arm.py."""
+    env, env_reset, env_step = dynamic_env, dynamic_env.jit_reset, dynamic_env.jit_step
     cap = np.asarray(env.config.max_joint_speed) * env.mj_model.opt.timestep
     state = env_reset(jax.random.PRNGKey(9))
     ratios = []

@@ -25,6 +25,7 @@ from tests.conftest import TINY
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY_SWEEP_ARGS = [
+    "--preset", "legacy",
     "--robots", str(TINY["robots"]), "--steps", str(TINY["total_steps"]), "--eval-every", str(TINY["eval_every"]),
     "--eval-episodes", str(TINY["eval_episodes"]), "--max-episode-steps", str(TINY["max_episode_steps"]),
 ]  # fmt: skip

@@ -14,16 +14,17 @@ its IV/OV noise is drawn from the env's numpy Generator (MJX draws it from jax k
 noisy episodes are statistically, not bitwise, the same). Noise is drawn every step even
 for a clean robot, so a clean and a perturbed env seeded alike see the same block poses.
 
-Parity with MJX (tests/test_parity.py). The physics step is C MuJoCo's `mj_step2` then
-`mj_step1`, the order ReachEnv._physics_step uses, so `data` kinematics always match
-`qpos`; both use the MJCF's Euler integrator with implicit joint damping. Measured over
-200 steps of pseudo-random actions from the same start state (clean, OF5 and IF5
-robots), fingertip trajectories agree to 6e-7 m, observations to 7e-7 and rewards to
-6e-6 (the test allows 1 mm and 1e-3): what remains is MJX's float32 against float64
-here. One modelled difference: C MuJoCo's step also runs the constraint stage, so a
-joint pushed past its range would feel a limit force that MJX's `qacc_smooth` step
-leaves out. Joint targets are clipped to the joint ranges, so that takes a servo
-overshooting a target set at a limit; the parity test's trajectories never reach one.
+Parity with MJX (tests/test_parity.py), for both arms. The kinematic arm (the default)
+applies the same `position_control` law and then `mj_kinematics`. The dynamic arm's step is
+C MuJoCo's `mj_step2` then `mj_step1`, the order ReachEnv._physics_step uses, so `data`
+kinematics always match `qpos`; both use the MJCF's Euler integrator with implicit joint
+damping. Over 200 steps of pseudo-random actions from one start state, fingertips agree
+to ~4e-6 m on the original-speed arms and ~1e-6 m on the rated-speed ones (the test allows
+1e-5 m): what remains is MJX's float32 against float64 here, accumulated in the joint
+angles. One modelled difference of the dynamic arm: C MuJoCo's step also runs the
+constraint stage, so a joint pushed past its range would feel a limit force that MJX's
+`qacc_smooth` step leaves out; joint targets are clipped to the joint ranges, and the
+parity test's trajectories never reach one.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from kuka_mjx.envs.reach import (
     ik_joint_step,
     load_model,
     observe,
+    position_control,
     rate_limit,
     reward_fn,
     yaw_quat,
@@ -157,8 +159,15 @@ class MujocoReach:
         n = self.ids.nq_arm
         for _ in range(cfg.action_repeat):
             q = d.qpos[:n].copy()
-            q_ik = q + ik_joint_step(cfg, self.ids.read(d), self.target, self.target_yaw, q, self.home_qpos, np)
-            d.ctrl[:] = rate_limit(cfg, m, d.ctrl, q_ik, np)
+            dq_ik = ik_joint_step(cfg, self.ids.read(d), self.target, self.target_yaw, q, self.home_qpos, np)
+            if cfg.arm == "kinematic":  # as ReachEnv._arm_step: the joints follow the law, then kinematics
+                q_new = position_control(cfg, m, q, dq_ik, np)
+                d.qvel[:n] = (q_new - q) / m.opt.timestep
+                d.qpos[:n] = q_new
+                d.ctrl[:] = q + dq_ik
+                mujoco.mj_kinematics(m, d)
+                continue
+            d.ctrl[:] = rate_limit(cfg, m, d.ctrl, q + dq_ik, np)
             # Second half of the step first, then the position/velocity stages, as
             # ReachEnv._physics_step: kinematics stay current with qpos.
             mujoco.mj_step2(m, d)

@@ -36,10 +36,17 @@ from kuka_mjx.envs import ik
 
 ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
+ArmModel = Literal["kinematic", "dynamic"]
+ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
 # Gripper pointing straight down with zero yaw: a half turn about the world y axis.
 GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
 IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
+# The original's motors (PyBullet POSITION_CONTROL in kuka.py): maxVelocity 0.35 rad/s on every
+# joint, positionGain 0.3 (measured: each 240 Hz step closes 30 % of a joint's error).
+ORIGINAL_MAX_JOINT_SPEED = (0.35,) * 7
+ORIGINAL_POSITION_GAIN = 0.3
+JOINT_SPEEDS = {"original": ORIGINAL_MAX_JOINT_SPEED, "rated": IIWA14_MAX_JOINT_SPEED}
 # The original's initial joint pose (PyBullet kuka.py), gripper down.
 PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
 OBS_SIZE = 9  # the length of observe()'s vector: the task owns it, perturbations are sized by it
@@ -60,10 +67,15 @@ class ReachConfig:
     workspace_z: tuple[float, float] = (-0.175, 0.45)  # floor: 5 mm above the tray floor
     max_target_yaw: float = 2.9
     home_fingertip: tuple[float, float, float] = (0.537, 0.0, 0.25)
-    # rad/s caps on the joint targets. The original capped every motor at 0.35 rad/s; with
-    # that cap a straight reach to the far corner takes ~800 of the 1200 steps and PPO
-    # barely learns in 4M steps (README, "Differences"), so the default is the real arm's.
-    max_joint_speed: tuple[float, ...] = IIWA14_MAX_JOINT_SPEED
+    # "kinematic": every joint follows PyBullet's position-control law (position_control) and
+    # only the kinematics are recomputed: the original's 200 N m motors made its arm
+    # effectively kinematic. "dynamic": MuJoCo position servos tracking rate-limited targets.
+    arm: ArmModel = "kinematic"
+    # rad/s cap of every joint: the original's 0.35 on all seven (JOINT_SPEEDS["rated"] is the
+    # LBR iiwa 14 data sheet's). The kinematic arm caps each joint on its own, as PyBullet
+    # does; the dynamic arm scales the whole joint step down together (rate_limit).
+    max_joint_speed: tuple[float, ...] = ORIGINAL_MAX_JOINT_SPEED
+    position_gain: float = ORIGINAL_POSITION_GAIN  # kinematic arm: share of joint error closed per step
     ik_damping: float = 0.05
     ik_nullspace_gain: float = 0.05
     block_x: tuple[float, float] = (0.55, 0.67)
@@ -94,6 +106,8 @@ class ReachEnv(Env):
         self.config = config or default_config()
         if self.config.action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action mode {self.config.action_mode!r}; expected one of {ACTION_MODES}")
+        if self.config.arm not in ARM_MODELS:
+            raise ValueError(f"unknown arm {self.config.arm!r}; expected one of {ARM_MODELS}")
         self.mj_model = load_model()
         self.mjx_model = mjx.put_model(self.mj_model)
         self.ids = SceneIds.of(self.mj_model)
@@ -151,7 +165,7 @@ class ReachEnv(Env):
 
         data = state.pipeline_state
         for _ in range(cfg.action_repeat):
-            data = self._physics_step(data.replace(ctrl=self._joint_targets(data, target, target_yaw)))
+            data = self._arm_step(data, target, target_yaw)
 
         info = {**info, "rng": rng, "target": target, "target_yaw": target_yaw}
         distance = self._distance(data, info)
@@ -165,13 +179,20 @@ class ReachEnv(Env):
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
-    # -- the arm's motion law: command target -> joint targets -> physics ---------------
+    # -- the arm's motion law: command target -> IK -> joints ---------------------------
 
-    def _joint_targets(self, data: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
-        s = self.ids.read(data)
+    def _arm_step(self, data: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> mjx.Data:
+        """One 240 Hz step of the arm towards the IK solution for `target`."""
         q = data.qpos[: self.ids.nq_arm]
-        q_ik = q + ik_joint_step(self.config, s, target, target_yaw, q, self.home_qpos, jnp)
-        return rate_limit(self.config, self.mj_model, data.ctrl, q_ik, jnp)
+        dq_ik = ik_joint_step(self.config, self.ids.read(data), target, target_yaw, q, self.home_qpos, jnp)
+        if self.config.arm == "kinematic":
+            q_new = position_control(self.config, self.mj_model, q, dq_ik, jnp)
+            qvel = (q_new - q) / self.mj_model.opt.timestep
+            # ctrl keeps the IK target, as the position servo's setpoint would. Kinematics are
+            # all that IK, observation and reward read: no mass matrix, no integration.
+            return mjx.kinematics(self.mjx_model, data.replace(qpos=q_new, qvel=qvel, ctrl=q + dq_ik))
+        ctrl = rate_limit(self.config, self.mj_model, data.ctrl, q + dq_ik, jnp)
+        return self._physics_step(data.replace(ctrl=ctrl))
 
     def _physics_step(self, data: mjx.Data) -> mjx.Data:
         # mjx.step would run the position stage (kinematics) before integrating, leaving
@@ -286,6 +307,18 @@ def ik_joint_step(
     rot_target = ik.yaw_rotation(target_yaw, xp) @ GRIPPER_DOWN
     error = xp.concatenate([target - s["fingertip_pos"], ik.orientation_error(s["fingertip_rot"], rot_target, xp)])
     return ik.dls_step(jac, error, q, q_rest, config.ik_damping, config.ik_nullspace_gain, xp)
+
+
+def position_control(config: ReachConfig, model: mujoco.MjModel, q: Any, error: Any, xp: Any) -> Any:
+    """The kinematic arm's joint angles one step later: PyBullet's position control.
+
+    Every joint closes `position_gain` of its `error` (target minus angle), by at most
+    max_joint_speed x the time step, each joint capped on its own, within the joint limits
+    (tests/data/pybullet_position_control.json is PyBullet's measured response it reproduces).
+    """
+    max_delta = xp.asarray(config.max_joint_speed) * model.opt.timestep
+    dq = xp.clip(config.position_gain * error, -max_delta, max_delta)
+    return xp.clip(q + dq, model.jnt_range[:, 0], model.jnt_range[:, 1])
 
 
 def rate_limit(config: ReachConfig, model: mujoco.MjModel, ctrl: Any, q_target: Any, xp: Any) -> Any:

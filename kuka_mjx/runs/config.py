@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.config import PPOConfig
-from kuka_mjx.envs.reach import ReachConfig
+from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig
 
 if TYPE_CHECKING:
     from kuka_mjx.agents.ppo.train import PPO
@@ -113,6 +113,17 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
+    # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
+    # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
+    "legacy": {
+        "arm": "dynamic",
+        "max_joint_speed": JOINT_SPEEDS["rated"],
+        "gae_lambda": 0.95,
+        "recompute_advantages": True,
+        "unroll_length": 20,
+        "unrolls_per_update": 8,
+        "update_epochs": 4,
+    },
 }
 
 DEFAULT_PRESET = "default"

@@ -37,10 +37,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
     )
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    cli.add_arm_options(p)
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
-        help="hyperparameters: default, paper (the paper's (40, 20) networks) or fast (2M steps) (default default)",
+        help="hyperparameters: default, paper (the paper's (40, 20) networks), fast (2M steps) or legacy "
+        "(round one's dynamic arm and PPO) (default default)",
     )
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
@@ -60,6 +62,8 @@ _OPTION_FIELDS = {
     "eval_every": "eval_every",
     "eval_episodes": "eval_episodes",
     "max_episode_steps": "max_episode_steps",
+    "arm": "arm",
+    "joint_speed": "max_joint_speed",
 }
 
 

@@ -388,6 +388,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
     p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    cli.add_arm_options(p)
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
     p.add_argument(
@@ -427,6 +428,8 @@ _OPTION_FIELDS = {
     "steps": "total_steps",
     "robots": "robots",
     "max_episode_steps": "max_episode_steps",
+    "arm": "arm",
+    "joint_speed": "max_joint_speed",
     "eval_every": "eval_every",
     "eval_episodes": "eval_episodes",
 }

@@ -18,15 +18,22 @@ class PPOConfig:
     desired_kl: float = 0.01
     max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
     discounting: float = 0.995
-    gae_lambda: float = 0.95
+    # 1: Monte-Carlo returns within the unroll, as the original's BatchPPO (README, "Learning":
+    # with 0.95 and 20-step unrolls, 5 seeds on the original arm ended at 0.70-0.98).
+    gae_lambda: float = 1.0
+    # False: advantages computed once per update from the collecting networks, SGD on shuffled
+    # transitions (losses.py). True: Brax's loss, GAE recomputed in every sequence minibatch.
+    recompute_advantages: bool = False
     clipping_epsilon: float = 0.2
     entropy_cost: float = 0.0
     reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net
     max_grad_norm: float = 1.0
-    unroll_length: int = 20
-    unrolls_per_update: int = 8  # sequences per robot per update
+    # One episode-length unroll per robot per update: 30 x 1200 = 36k transitions, as the
+    # original's 30 episodes per update.
+    unroll_length: int = 1200
+    unrolls_per_update: int = 1  # sequences per robot per update
     num_minibatches: int = 4
-    update_epochs: int = 4
+    update_epochs: int = 8
     # Wider than the paper's (40, 20) (`--preset paper`): on `base`, six seeds of those ended
     # at 0.77 mean success, one never learning; (64, 64) at 0.95 (README, "Learning").
     policy_hidden: tuple[int, ...] = (64, 64)

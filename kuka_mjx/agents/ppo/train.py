@@ -26,6 +26,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from brax.training.agents.ppo import optimizer as ppo_optimizer
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx.agents.ppo import losses
 from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.agents.ppo.networks import make_networks
 from kuka_mjx.envs.wrappers import RobotBatch, perturbations_of, training_env
@@ -72,6 +73,10 @@ class PPO:
         self.make_policy = ppo_networks.make_inference_fn(self.networks)
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+        if not config.recompute_advantages:
+            loss = functools.partial(losses.ppo_loss, networks=self.networks, config=config)
+            self._loss_and_grad = jax.value_and_grad(loss, has_aux=True)
+            return
         loss = functools.partial(
             ppo_losses.compute_ppo_loss,
             ppo_network=self.networks,
@@ -144,6 +149,9 @@ class PPO:
         # (unrolls, time, robots, ...) -> (unrolls * robots, time, ...): one sequence per row.
         data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
         data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+        if not cfg.recompute_advantages:  # advantages once, then minibatches of single transitions
+            data = losses.with_advantages(self.networks, cfg, ts.params, ts.normalizer, data)
+            data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
 
         def epoch(carry: Any, key: jax.Array) -> tuple[Any, dict[str, jax.Array]]:
             k_perm, k_grad = jax.random.split(key)
