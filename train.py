@@ -11,7 +11,12 @@ kuka_mjx/runs/loop.py for the layout.
 
 import sys
 
-from kuka_mjx.runs.train import build_config, main, parse_args
+if __name__ == "__main__":
+    from kuka_mjx.stop import STOP
+
+    STOP.__enter__()  # before the heavy imports below: an early Ctrl-C or SIGTERM is seen, never dropped
+
+from kuka_mjx.runs.train import build_config, main, parse_args  # noqa: E402
 
 __all__ = ["build_config", "main", "parse_args"]
 

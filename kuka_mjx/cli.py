@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import math
+import re
+from collections.abc import Callable
 from typing import Any, NoReturn
+
+from kuka_mjx import validate
 
 
 class Parser(argparse.ArgumentParser):
@@ -13,15 +18,60 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+# ASCII only: Python's int() and float() also read Unicode digits ('٥' is 5) and surrounding
+# whitespace, so a mistyped option would otherwise run under a different name than was typed.
+_INT = re.compile(r"[+-]?[0-9]+", re.ASCII)
+_FLOAT = re.compile(r"[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?", re.ASCII)
+
+
 def steps(text: str) -> int:
-    """A whole number of environment steps; '4e6' is allowed."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    """A whole number of environment steps in [1, MAX_STEPS]; '4e6' is allowed."""
+    if not _FLOAT.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}")
+    value = float(text)
+    if not math.isfinite(value) or not 1 <= value <= validate.MAX_STEPS:
+        raise argparse.ArgumentTypeError(f"must be a whole number of steps in [1, {validate.MAX_STEPS:.0e}]: {text!r}")
     if value != int(value):
         raise argparse.ArgumentTypeError(f"not a whole number of steps: {text!r}")
     return int(value)
+
+
+def integer(text: str) -> int:
+    """An ASCII integer (range checks are `bounded`'s and the validate layer's)."""
+    if not _INT.fullmatch(text) or len(text) > 30:
+        raise ValueError(text)  # argparse: "invalid integer value: 'many'"
+    return int(text)
+
+
+def number(text: str) -> float:
+    """An ASCII finite decimal number (no 'nan', 'inf', or numbers that overflow to inf)."""
+    if not _FLOAT.fullmatch(text) or not math.isfinite(float(text)):
+        raise ValueError(text)  # argparse: "invalid number value: 'nan'"
+    return float(text)
+
+
+def bounded(lo: int, hi: int) -> Callable[[str], int]:
+    """An argparse type: an ASCII integer in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        value = integer(text)
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"must be in [{lo:,}, {hi:,}]: {text!r}")
+        return value
+
+    parse.__name__ = "integer"  # argparse names the type in its message
+    return parse
+
+
+def magnitude(text: str) -> float:
+    """An argparse type: a perturbation magnitude in [0, MAX_MAGNITUDE] metres."""
+    value = number(text)
+    if not 0 <= value <= validate.MAX_MAGNITUDE:
+        raise argparse.ArgumentTypeError(f"must be in [0, {validate.MAX_MAGNITUDE:g}] metres: {text!r}")
+    return value
+
+
+magnitude.__name__ = number.__name__ = "number"
 
 
 def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset: str | None) -> Any:

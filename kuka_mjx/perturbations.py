@@ -164,7 +164,9 @@ SCENARIO_NAMES: tuple[str, ...] = (
     + tuple(f"{k}{n}" for k in KINDS for n in (5, 15, 25))
     + ("IF15-large", "OF15-large", "IF25-multi", "OF25-multi")
 )
-_CUSTOM = re.compile(rf"^({'|'.join(KINDS)})(\d+)$")
+# [1-9][0-9]* under re.ASCII and fullmatch: no Unicode digits (IF٥), no trailing newline, no IF0
+# (that is base under another name) and no leading zeros (IF05 would be IF5 under another name).
+_CUSTOM = re.compile(rf"({'|'.join(KINDS)})([1-9][0-9]*)", re.ASCII)
 GRAMMAR = "{" + ",".join(KINDS) + "}<count>"
 
 
@@ -179,12 +181,14 @@ def scenario(
     every robot is perturbed. `magnitude` overrides the default 0.005 (or 0.015 for the
     -large scenarios); the -multi scenarios spread linspace(0.005, 0.025, count).
     """
-    if robots < 1:
-        raise ValueError(f"robots must be >= 1, got {robots}")
-    if magnitude is not None and not (magnitude >= 0 and np.isfinite(magnitude)):
-        raise ValueError(f"magnitude must be a finite number >= 0, got {magnitude}")
+    from kuka_mjx import validate
+
+    validate.name("scenario", name)
+    validate.whole("robots", robots, 1, validate.MAX_ROBOTS)
+    if magnitude is not None:
+        validate.real("magnitude", magnitude, 0.0, validate.MAX_MAGNITUDE)
     base_name, _, suffix = name.partition("-")
-    match = _CUSTOM.match(base_name)
+    match = _CUSTOM.fullmatch(base_name)
     if name == "base":
         kind, count = None, 0
     elif match and suffix in ("", "large", "multi"):

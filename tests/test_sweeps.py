@@ -185,13 +185,13 @@ def test_incomplete_run_is_cleared_and_restarted(tiny_sweep, tmp_path):
     shutil.copytree(src, out)
     victim = out / "OF2-s1"
     (victim / "final.json").unlink()  # as if the sweep had been interrupted
-    (victim / "leftover.txt").write_text("from the interrupted process")
+    (victim / "metrics.csv.tmp").write_text("from the interrupted process")
     before = mtimes(out)
     code, stdout, stderr = cli([*SWEEP, "--out", str(out)])
     assert code == 0, stderr
     assert "3 already complete (skipped), 1 to train" in stdout
     assert "clearing incomplete run OF2-s1" in stdout
-    assert not (victim / "leftover.txt").exists() and run_io.is_complete(victim)
+    assert not (victim / "metrics.csv.tmp").exists() and run_io.is_complete(victim)
     assert_same_metrics(victim, src / "OF2-s1")
     after = mtimes(out)
     for name in NAMES[:-1]:  # the complete runs were not touched
@@ -216,10 +216,16 @@ def test_complete_run_with_another_config_is_an_error(tiny_sweep):
         (["--scenarios", "IF5"], "perturbs 5 robots but only 4"),
         (["--seeds", "2-0"], "range 2-0 is empty"),
         (["--seeds", "a,b"], "bad --seeds"),
-        (["--steps", "0"], "--steps must be > 0"),
-        (["--steps", "-5"], "--steps must be > 0"),
+        (["--steps", "0"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
+        (["--steps", "-5"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
+        (["--steps", "inf"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
+        (["--seeds", "18446744073709551616"], "bad --seeds"),
+        (["--seeds", "0-4294967296"], "seeds must be <= 4294967295"),
+        (["--seeds", "\u0665"], "bad --seeds"),
+        (["--scenarios", "IF0"], "unknown scenario 'IF0'"),
+        (["--scenarios", "base\n"], "is not a valid name"),
         (["--steps", "1.5"], "not a whole number"),
-        (["--batch", "0"], "--batch must be > 0"),
+        (["--batch", "0"], "argument --batch: must be in [1,"),
         (["--address", "auto"], "--address needs --backend ray"),
         (["--backend", "dask"], "invalid choice"),
         (["--backend", "ray", "--compare-sequential"], "--backend local only"),

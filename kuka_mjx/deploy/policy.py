@@ -9,6 +9,7 @@ it; `Policy.__call__` reproduces Brax's `make_inference_fn(deterministic=True)`.
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,9 @@ def export(path: Path, params: Any, normalizer: Any, meta: dict[str, Any]) -> No
     for i in range(len(hidden)):
         weights[f"hidden_{i}_kernel"] = np.asarray(hidden[f"hidden_{i}"]["kernel"])
         weights[f"hidden_{i}_bias"] = np.asarray(hidden[f"hidden_{i}"]["bias"])
+    bad = sorted(k for k, w in weights.items() if not np.isfinite(w).all())
+    if bad:  # a diverged policy is never exported as if it were a result
+        raise ValueError(f"refusing to export non-finite (NaN/inf) weights: {', '.join(bad)}")
     path.mkdir(parents=True, exist_ok=True)
     tmp = path / "weights.tmp.npz"
     np.savez(tmp, **weights)
@@ -91,8 +95,18 @@ def load(path: str | Path) -> Policy:
             raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT!r}")
         policy = Policy(weights, meta)
         policy(np.zeros(policy.observation_size, np.float32))
-    except (OSError, ValueError, KeyError, TypeError, json.JSONDecodeError) as e:
-        raise PolicyError(f"corrupt policy in {path}: {e}; re-export it from its run directory") from e
-    if policy.head[0].shape[1] != policy.action_size or policy.layers[0][0].shape[0] != policy.observation_size:
+        bad = sorted(k for k, w in weights.items() if not np.isfinite(w).all())
+        sizes_match = (
+            policy.head[0].shape[1] == policy.action_size and policy.layers[0][0].shape[0] == policy.observation_size
+        )
+    except (OSError, ValueError, KeyError, TypeError, EOFError, zipfile.BadZipFile, IndexError, AttributeError) as e:
+        # A truncated or empty weights.npz raises EOFError or BadZipFile; wrong JSON types the others.
+        reason = str(e).splitlines()[0][:160] if str(e) else type(e).__name__
+        raise PolicyError(f"corrupt policy in {path}: {reason}; re-export it from its run directory") from e
+    if bad:
+        raise PolicyError(
+            f"policy in {path} has non-finite (NaN/inf) weights ({', '.join(bad)}): its training diverged"
+        )
+    if not sizes_match:
         raise PolicyError(f"policy in {path} has weights that do not match its declared sizes")
     return policy

@@ -30,6 +30,9 @@ _WHERE = {
     "TRAIN_FIELDS": "metrics",
     "group_sizes": "metrics",
     "plot_curves": "plots",
+    "check_writable_dir": "rundir",
+    "check_writable_file": "rundir",
+    "lock_runs": "rundir",
 }
 __all__ = sorted(_WHERE)
 

@@ -27,7 +27,7 @@ def load_resumable(run_dir: Path) -> TrainConfig:
         config = config_from_json(run_dir)
     except (ValueError, TypeError, KeyError) as e:
         raise RunError(f"{run_dir}/config.json is corrupt: {e}") from e
-    verified_step(run_dir, manager(run_dir))
+    verified_step(run_dir)
     return config
 
 
@@ -57,18 +57,31 @@ def write_digest(run_dir: Path, step: int, mgr: ocp.CheckpointManager) -> None:
             old.unlink()
 
 
-def verified_step(run_dir: Path, mgr: ocp.CheckpointManager) -> int:
+def verified_step(run_dir: Path, mgr: ocp.CheckpointManager | None = None) -> int:
     """The newest checkpoint whose files match the digest written when it was saved.
 
     A checkpoint without a digest was cut off between orbax's atomic save and the digest
     (a SIGKILL at that instant): the previous one is used. A digest that does not match
     means the files were damaged afterwards: that is an error, never silently skipped.
+    Without `mgr` the step folders are listed directly, so nothing is created.
     """
-    for step in sorted(mgr.all_steps(), reverse=True):
+    folder = run_dir / "checkpoints"
+    if mgr is not None:
+        steps = list(mgr.all_steps())
+    elif folder.is_dir():
+        steps = [int(d.name) for d in folder.iterdir() if d.is_dir() and d.name.isascii() and d.name.isdigit()]
+    else:
+        steps = []
+    for step in sorted(steps, reverse=True):
         record = run_dir / "checkpoint_digests" / f"{step}.json"
         if not record.is_file():
             continue
-        if json.loads(record.read_text()) != _digest(run_dir / "checkpoints" / str(step)):
+        try:
+            saved = json.loads(record.read_text())
+        except (OSError, ValueError) as e:  # ValueError covers bad JSON and bad UTF-8
+            reason = type(e).__name__
+            raise RunError(f"{record} is corrupt ({reason}); delete it to resume from an older checkpoint") from e
+        if saved != _digest(folder / str(step)):
             raise RunError(
                 f"checkpoint {step} in {run_dir} is corrupt (its files changed since it was saved); "
                 f"delete {run_dir / 'checkpoints' / str(step)} to resume from an older one"

@@ -19,24 +19,24 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import signal
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from kuka_mjx import validate
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.deploy import policy as policy_io
-from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, write_digest
-from kuka_mjx.runs.config import RunError, TrainConfig, make_algo
+from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, verified_step, write_digest
+from kuka_mjx.runs.config import RunError, TrainConfig, is_complete, make_algo
 from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
 from kuka_mjx.runs.plots import plot_curves
+from kuka_mjx.runs.rundir import check_new_run_dir, lock_runs, write_atomic
+from kuka_mjx.stop import STOP
 
 
 def _progress(runs: list[RunFiles], steps: int, total: int, rate: float, metrics: dict[str, np.ndarray]) -> str:
@@ -78,33 +78,58 @@ def train_runs(
 
     Each run's perturbations and seed are data on the leading run axis. With `resume`,
     every run continues from its newest checkpoint (they must all be at the same step).
-    Ctrl-C writes a checkpoint of every run before re-raising KeyboardInterrupt.
+    Ctrl-C or SIGTERM writes a checkpoint of every run before raising KeyboardInterrupt. Non-finite
+    parameters or statistics raise `Diverged` (a RunError) before that state is written anywhere.
     """
     if len({c.static_key() for c in configs}) != 1:
         raise ValueError("runs batched together must differ only in scenario, magnitude and seed")
+    for c in configs:
+        validate.check_config(c)
+    # Held to the end: a second process on one of these directories stops with a RunError naming this one.
+    with lock_runs([Path(d) for d in run_dirs]), STOP:
+        STOP.log = log
+        return _train_locked(list(configs), [Path(d) for d in run_dirs], resume, log)
+
+
+def _train_locked(
+    configs: list[TrainConfig], run_dirs: list[Path], resume: bool, log: Callable[[str], None]
+) -> list[dict[str, float]]:
     cfg = configs[0]
+    runs = [RunFiles(d, c) for d, c in zip(run_dirs, configs)]
+    for r in runs:  # checked again under the lock: another process may have written it meanwhile
+        if resume and is_complete(r.path):
+            raise RunError(f"{r.path} is already complete (final.json); nothing to resume")
+        if not resume:
+            check_new_run_dir(r.path)
+        if resume:
+            verified_step(r.path)  # before manager() creates checkpoints/ in a directory without one
     algo, init, update, evaluate = _compiled(cfg.static_key())
     perts = jax.tree.map(
         lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.observation_size) for c in configs]
     )
     keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
-    runs = [RunFiles(Path(d), c) for d, c in zip(run_dirs, configs)]
-    managers = [manager(r.path) for r in runs]
 
     t_start = time.perf_counter()
     if resume:
+        managers = [manager(r.path) for r in runs]
         abstract = jax.eval_shape(algo.init, keys[0], index(perts, 0))
         restored = [restore_newest(r.path, mgr, abstract) for r, mgr in zip(runs, managers)]
         if len({int(t.env_steps) for t in restored}) != 1:
             raise RunError("runs resumed together must be at the same step")
+        step = int(restored[0].env_steps)
+        for r in runs:  # every run's CSVs are checked before any is rewritten
+            r.reconcile(step)
+        STOP.raise_if_requested()
         ts = jax.tree.map(lambda *xs: jnp.stack(xs), *restored)
         for r in runs:
-            r.start(int(restored[0].env_steps))
-        log(f"resumed {len(runs)} run(s) at {int(restored[0].env_steps):,} env steps")
+            r.start(step)
+        log(f"resumed {len(runs)} run(s) at {step:,} env steps")
     else:
         ts = init(keys, perts)
+        STOP.raise_if_requested()  # before anything is written: an early Ctrl-C leaves no half-made run
         for r in runs:
             r.start(None)
+        managers = [manager(r.path) for r in runs]
 
     def checkpoint(ts: TrainState) -> None:
         for i, mgr in enumerate(managers):
@@ -118,31 +143,38 @@ def train_runs(
     evals_done = len(runs[0].rows)
     wall_base = float(last_wall(runs[0].path)) if resume else 0.0
     complete = ts  # the newest state whose evaluation rows are all written
-    with _StopOnCtrlC(log) as stop:
-        try:
-            while int(ts.updates[0]) < cfg.num_updates:
-                n = min(cfg.updates_per_eval, cfg.num_updates - int(ts.updates[0]))
-                steps_before, t0 = int(ts.env_steps[0]), time.perf_counter()
-                ts, train_metrics = update(ts, n)
-                eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, ts.updates[0])
-                metrics = jax.device_get({**evaluate(ts, eval_keys), **train_metrics})
-                steps = int(ts.env_steps[0])
-                wall = wall_base + time.perf_counter() - t_start
-                rate = (steps - steps_before) / (time.perf_counter() - t0)
-                for i, r in enumerate(runs):
-                    values = {k: v[i] for k, v in metrics.items()}
-                    r.append(to_row({**values, "env_steps": steps, "updates": ts.updates[i]}), wall, rate)
-                complete = ts
-                evals_done += 1
-                log(_progress(runs, steps, cfg.num_updates * cfg.steps_per_update, rate, metrics))
-                if evals_done % cfg.checkpoint_every == 0 or stop.requested:
-                    checkpoint(ts)
-                if stop.requested:
-                    raise KeyboardInterrupt
-        except KeyboardInterrupt:
+    try:
+        while int(ts.updates[0]) < cfg.num_updates:
+            n = min(cfg.updates_per_eval, cfg.num_updates - int(ts.updates[0]))
+            steps_before, t0 = int(ts.env_steps[0]), time.perf_counter()
+            ts, train_metrics = update(ts, n)
+            finite = _finite_runs(ts)
+            if not finite.all():
+                bad = [r.path.name for r, ok in zip(runs, finite) if not ok]
+                raise Diverged(
+                    f"training diverged (non-finite policy parameters or normaliser statistics) in {', '.join(bad)} "
+                    f"before {int(ts.env_steps[0]):,} env steps; nothing of it was written, the newest checkpoint "
+                    f"is the last finite state (a smaller --magnitude keeps it finite)"
+                )
+            eval_keys = jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys, ts.updates[0])
+            metrics = jax.device_get({**evaluate(ts, eval_keys), **train_metrics})
+            steps = int(ts.env_steps[0])
+            wall = wall_base + time.perf_counter() - t_start
+            rate = (steps - steps_before) / (time.perf_counter() - t0)
+            for i, r in enumerate(runs):
+                values = {k: v[i] for k, v in metrics.items()}
+                r.append(to_row({**values, "env_steps": steps, "updates": ts.updates[i]}), wall, rate)
+            complete = ts
+            evals_done += 1
+            log(_progress(runs, steps, cfg.num_updates * cfg.steps_per_update, rate, metrics))
+            if evals_done % cfg.checkpoint_every == 0 or STOP.requested is not None:
+                checkpoint(ts)
+            STOP.raise_if_requested()
+    except KeyboardInterrupt:
+        if evals_done:
             log("interrupted: checkpoint of the last completed evaluation written")
             checkpoint(complete)
-            raise
+        raise
     checkpoint(ts)
     finals = []
     for i, r in enumerate(runs):
@@ -161,31 +193,18 @@ def train_runs(
         plot_curves(r.path)
         final = {k: float(v) for k, v in r.rows[-1].items()}
         final["wall_s"] = wall_base + time.perf_counter() - t_start
-        (r.path / "final.json").write_text(json.dumps(final, indent=2) + "\n")
+        write_atomic(r.path / "final.json", json.dumps(final, indent=2) + "\n")
         finals.append(final)
     return finals
 
 
-class _StopOnCtrlC:
-    """The first Ctrl-C asks the loop to stop after the current evaluation, so a checkpoint
-    is never interrupted half-way; a second one interrupts at once."""
+def _finite_runs(ts: TrainState) -> np.ndarray:
+    """Per run: are all policy/value parameters and normaliser statistics finite?"""
+    leaves = jax.tree.leaves((ts.params, ts.normalizer))
+    floats = [x.reshape(x.shape[0], -1) for x in leaves if jnp.issubdtype(x.dtype, jnp.inexact)]
+    flags = [jnp.isfinite(x).all(axis=1) for x in floats]
+    return np.asarray(jax.device_get(jnp.all(jnp.stack(flags), axis=0)))
 
-    def __init__(self, log: Callable[[str], None]):
-        self.log = log
-        self.requested = False
-        self._previous: Any = None
 
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        self.log("Ctrl-C: stopping after the current evaluation (Ctrl-C again to stop now)")
-
-    def __enter__(self) -> _StopOnCtrlC:
-        if threading.current_thread() is threading.main_thread():  # signals reach only the main thread
-            self._previous = signal.signal(signal.SIGINT, self._handle)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+class Diverged(RunError):
+    """Training produced non-finite parameters or statistics; nothing of that state was written."""

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx.runs.config import TrainConfig, config_to_json
+from kuka_mjx.runs.config import RunError, TrainConfig, config_to_json
+from kuka_mjx.runs.rundir import write_atomic
 
 GROUPS = ("all", "clean", "perturbed")
 
@@ -22,6 +25,10 @@ TRAIN_FIELDS = ("train_episode_score", "train_success", "kl_mean", "learning_rat
 
 
 METRIC_FIELDS = ("env_steps", "updates") + EVAL_FIELDS + TRAIN_FIELDS
+CSV_FIELDS: dict[str, tuple[str, ...]] = {
+    "metrics.csv": METRIC_FIELDS,
+    "timing.csv": ("env_steps", "wall_s", "steps_per_s"),
+}
 
 
 def group_sizes(config: TrainConfig) -> dict[str, int]:
@@ -47,35 +54,50 @@ class RunFiles:
     rows: list[dict[str, Any]] = dataclasses.field(default_factory=list)
 
     def start(self, resume_steps: int | None) -> None:
+        """Write the new run's config.json and CSV headers; or, resuming from the checkpoint at
+        `resume_steps`, cut metrics.csv and timing.csv back to it (call `reconcile` first)."""
         self.path.mkdir(parents=True, exist_ok=True)
         if resume_steps is None:
-            (self.path / "config.json").write_text(json.dumps(config_to_json(self.config), indent=2) + "\n")
-            for name, fields in (
-                ("metrics.csv", METRIC_FIELDS),
-                ("timing.csv", ("env_steps", "wall_s", "steps_per_s")),
-            ):
-                with open(self.path / name, "w", newline="") as f:
-                    csv.writer(f).writerow(fields)
+            write_atomic(self.path / "config.json", json.dumps(config_to_json(self.config), indent=2) + "\n")
+            for name, fields in CSV_FIELDS.items():
+                write_atomic(self.path / name, _csv_text(fields, []))
             return
-        # Rows after the checkpoint were produced by the interrupted process: drop them.
-        for name in ("metrics.csv", "timing.csv"):
-            with open(self.path / name, newline="") as f:
-                rows = [r for r in csv.DictReader(f) if int(r["env_steps"]) <= resume_steps]
-                fields = list(rows[0].keys()) if rows else None
-            if fields is None:
-                fields = list(METRIC_FIELDS) if name == "metrics.csv" else ["env_steps", "wall_s", "steps_per_s"]
-            with open(self.path / name, "w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=fields)
-                w.writeheader()
-                w.writerows(rows)
+        for name, (fields, rows) in self.reconcile(resume_steps).items():
+            # Atomic: a crash during this rewrite leaves the previous file, which the next resume cuts again.
+            write_atomic(self.path / name, _csv_text(fields, rows))
             if name == "metrics.csv":
                 self.rows = rows
 
+    def reconcile(self, resume_steps: int) -> dict[str, tuple[list[str], list[dict[str, str]]]]:
+        """Each CSV's header and the rows the checkpoint at `resume_steps` accounts for; writes nothing.
+
+        Rows after the checkpoint were written by the interrupted process and are dropped. The
+        rows kept must be exactly the evaluations up to the checkpoint: a missing or damaged
+        row is a RunError naming the file, never a silently shorter history.
+        """
+        expected = [s for s in eval_steps(self.config) if s <= resume_steps]
+        out = {}
+        for name, fields in CSV_FIELDS.items():
+            header, rows = read_rows(self.path / name, fields)
+            kept = [r for r in rows if int(r["env_steps"]) <= resume_steps]
+            have = [int(r["env_steps"]) for r in kept]
+            if have != expected:
+                missing = sorted(set(expected) - set(have))
+                what = f"no row at env step {missing[0]:,}" if missing else f"rows at env steps {have}"
+                raise RunError(
+                    f"{self.path / name} does not match the checkpoint at {resume_steps:,} env steps ({what}; "
+                    f"expected one row per evaluation at {expected}); it cannot be resumed"
+                )
+            out[name] = (header, kept)
+        return out
+
     def append(self, row: dict[str, Any], wall_s: float, steps_per_s: float) -> None:
+        # Append-only: a crash mid-write leaves a last line without its newline, which
+        # read_rows drops (that row's checkpoint was not written yet either).
         with open(self.path / "metrics.csv", "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=METRIC_FIELDS).writerow(row)
+            csv.DictWriter(f, fieldnames=METRIC_FIELDS, lineterminator="\n").writerow(row)
         with open(self.path / "timing.csv", "a", newline="") as f:
-            csv.writer(f).writerow([row["env_steps"], f"{wall_s:.2f}", f"{steps_per_s:.0f}"])
+            csv.writer(f, lineterminator="\n").writerow([row["env_steps"], f"{wall_s:.2f}", f"{steps_per_s:.0f}"])
         self.rows.append(row)
         _tensorboard(self.path, row, skip={g for g, n in group_sizes(self.config).items() if n == 0})
 
@@ -94,7 +116,62 @@ def _tensorboard(path: Path, row: dict[str, Any], skip: set[str]) -> None:
                 w.add_scalar(k, float(row[k]), int(row["env_steps"]))
 
 
+def eval_steps(config: TrainConfig) -> list[int]:
+    """The env steps at which the loop evaluates `config` (and so writes a row and a checkpoint)."""
+    steps, updates = [], 0
+    while updates < config.num_updates:
+        updates += min(config.updates_per_eval, config.num_updates - updates)
+        steps.append(updates * config.steps_per_update)
+    return steps
+
+
+def _csv_text(fields: Sequence[str], rows: Sequence[dict[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    return buf.getvalue()
+
+
+def read_rows(path: Path, fields: Sequence[str]) -> tuple[list[str], list[dict[str, str]]]:
+    """(header, rows) of a CSV written by `RunFiles`; a RunError naming the file if it is unusable.
+
+    A last line without its newline was cut off mid-append (a crash after the row's
+    evaluation, before its checkpoint) and is dropped; every other row must be whole, with a
+    number in every column. The header may hold more columns than `fields` (older runs fewer
+    losses), but never fewer.
+    """
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise RunError(f"{path} is missing; the run cannot be resumed") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise RunError(f"{path} cannot be read ({getattr(e, 'strerror', None) or 'not text'})") from None
+    lines = text.split("\n")[:-1]  # the last piece is '' after a final newline, else a partial row
+    table = list(csv.reader(lines))
+    if not table or not set(("env_steps",)) <= set(table[0]) or len(set(table[0])) != len(table[0]):
+        raise RunError(f"{path} is corrupt (no valid header); the run cannot be resumed")
+    header = table[0]
+    required = [f for f in fields if f in ("env_steps", "updates", "wall_s")]
+    if not set(required) <= set(header):
+        raise RunError(f"{path} is corrupt (its header lacks {sorted(set(required) - set(header))})")
+    rows = []
+    for i, cells in enumerate(table[1:], 2):
+        try:
+            if len(cells) != len(header):
+                raise ValueError
+            for c in cells:
+                float(c)
+            row = dict(zip(header, cells))
+            if str(int(row["env_steps"])) != row["env_steps"]:
+                raise ValueError
+        except ValueError:
+            raise RunError(f"{path} is corrupt (line {i} is not a whole row of numbers); cannot resume") from None
+        rows.append(row)
+    return header, rows
+
+
 def last_wall(run_dir: Path) -> str:
-    with open(run_dir / "timing.csv", newline="") as f:
-        rows = list(csv.DictReader(f))
+    """The wall-clock seconds of timing.csv's last row ('0' when it has none)."""
+    _, rows = read_rows(run_dir / "timing.csv", CSV_FIELDS["timing.csv"])
     return rows[-1]["wall_s"] if rows else "0"

@@ -15,10 +15,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from kuka_mjx import cli
+from kuka_mjx import cli, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.reach import ACTION_MODES
 from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.rundir import check_new_run_dir, check_writable_dir, remove_run_files
+from kuka_mjx.stop import STOP
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -27,16 +29,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     # Every option defaults to None so that --resume can tell given options from defaults.
     p.add_argument("--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)")
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), help="random seed (default 0)")
     p.add_argument("--steps", type=cli.steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
-    p.add_argument("--robots", type=int, help="number of robots sharing the policy (default 30)")
-    p.add_argument("--magnitude", type=float, help="perturbation magnitude in metres (default 0.005; -large 0.015)")
+    p.add_argument(
+        "--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="number of robots sharing the policy (default 30)"
+    )
+    p.add_argument(
+        "--magnitude", type=cli.magnitude, help="perturbation magnitude in metres (default 0.005; -large 0.015)"
+    )
     p.add_argument(
         "--action-mode",
         choices=ACTION_MODES,
         help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
     )
-    p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
+        help="episode time limit in control steps (default 1200)",
+    )
     cli.add_arm_options(p)
     p.add_argument(
         "--preset",
@@ -45,7 +55,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "(round one's dynamic arm and PPO) (default default)",
     )
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
-    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
+    p.add_argument(
+        "--eval-episodes",
+        type=cli.bounded(1, validate.MAX_EPISODES),
+        help="deterministic evaluation episodes per robot (default 2)",
+    )
     p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")
     p.add_argument("--describe", action="store_true", help="print the per-robot perturbation table and exit")
@@ -70,17 +84,17 @@ _OPTION_FIELDS = {
 def build_config(args: argparse.Namespace) -> TrainConfig:
     """The run's config from preset + options, validated; raises ValueError."""
     config = cli.config_from_options(args, _OPTION_FIELDS, args.preset)
-    if config.total_steps <= 0:
-        raise ValueError(f"--steps must be > 0, got {config.total_steps}")
-    if config.eval_every <= 0 or config.eval_episodes <= 0 or config.env.max_episode_steps <= 0:
-        raise ValueError("--eval-every, --eval-episodes and --max-episode-steps must be > 0")
-    config.make_scenario()  # raises ValueError for bad scenario / robots / magnitude
+    validate.check_config(config)  # bounds, names, and the scenario against --robots
     return config
 
 
 def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
     for opt, field in _OPTION_FIELDS.items():
         value = getattr(args, opt)
+        if field == "magnitude" and value is not None and saved.magnitude is None:
+            # The run used its scenario's default magnitude: a --magnitude giving the same robots matches.
+            if pert.scenario(saved.scenario, saved.robots, value) == saved.make_scenario():
+                continue
         if value is not None and value != saved.get(field):
             flag = "--" + opt.replace("_", "-")
             raise ValueError(f"{flag} {value} does not match the resumed run's {saved.get(field)}")
@@ -92,6 +106,12 @@ def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """train.py: 0 done, 2 bad input or unusable run directory (one line on stderr), 130 interrupted."""
+    with STOP:  # Ctrl-C / SIGTERM from here on is a request seen at the next safe point
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     from kuka_mjx import runs as run_io
 
@@ -111,20 +131,28 @@ def main(argv: list[str] | None = None) -> int:
                 print(config.make_scenario().describe())
                 return 0
             out = args.out or run_io.default_out_dir(config)
-            run_io.check_new_run_dir(out)
+            check_writable_dir(out, "--out")
+            check_new_run_dir(out)
         if args.describe:
             print(config.make_scenario().describe())
             return 0
-    except (ValueError, run_io.RunError) as e:
+    except (ValueError, TypeError, run_io.RunError) as e:
         print(f"train.py: error: {e}", file=sys.stderr)
         return 2
 
+    existed = out.exists()
     print(f"run directory: {out}")
     run_io.enable_compilation_cache()
     try:
+        STOP.raise_if_requested()
         final = run_io.train_runs([config], [out], resume=args.resume is not None)[0]
     except KeyboardInterrupt:
-        print(f"interrupted; continue with: python train.py --resume {out}", file=sys.stderr)
+        if _resumable(out):
+            print(f"interrupted; continue with: python train.py --resume {out}", file=sys.stderr)
+        else:
+            if not existed:
+                remove_run_files(out)  # only what this process wrote: nothing of it can be resumed
+            print("interrupted before the first checkpoint; nothing to resume (start the run again)", file=sys.stderr)
         return 130
     except run_io.RunError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
@@ -135,6 +163,17 @@ def main(argv: list[str] | None = None) -> int:
         f"score {final['all_score']:.0f}; policy in {out / 'policy'}"
     )
     return 0
+
+
+def _resumable(out: Path) -> bool:
+    from kuka_mjx.runs.checkpoint import verified_step
+    from kuka_mjx.runs.config import RunError
+
+    try:
+        verified_step(out)
+    except RunError:
+        return False
+    return True
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ import dataclasses
 import io
 import json
 import re
-import shutil
 import sys
 import tarfile
 import tempfile
@@ -36,15 +35,18 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import cli
+from kuka_mjx import cli, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
+from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, lock_runs, remove_run_files
 
-RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9-]+)-s(?P<seed>\d+)$")
+RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9-]+)-s(?P<seed>[0-9]+)$")
 # What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
 REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png)$")
 BACKENDS = ("local", "ray")
+# 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
+MAX_SEEDS = 10_000
 
 Log = Callable[[str], None]
 
@@ -64,19 +66,25 @@ def parse_seeds(spec: str) -> list[int]:
     """'0-2' -> [0, 1, 2]; '0,3,5' -> [0, 3, 5]; items may mix ('0-2,7'); duplicates dropped."""
     seeds: list[int] = []
     for item in spec.split(","):
-        m = re.fullmatch(r"\s*(\d+)\s*(?:-\s*(\d+)\s*)?", item)
+        # ASCII digits only (\d also matches Unicode digits); at most 10 digits, as MAX_SEED has.
+        m = re.fullmatch(r" *([0-9]{1,10}) *(?:- *([0-9]{1,10}) *)?", item, re.ASCII)
         if not m:
             raise SweepError(f"bad --seeds {spec!r}: expected e.g. '0-2' or '0,3,5' (non-negative integers)")
         lo, hi = int(m.group(1)), int(m.group(2) if m.group(2) is not None else m.group(1))
         if hi < lo:
             raise SweepError(f"bad --seeds {spec!r}: range {lo}-{hi} is empty")
+        if hi > validate.MAX_SEED:
+            raise SweepError(f"bad --seeds {spec!r}: seeds must be <= {validate.MAX_SEED} (JAX keeps 32 bits)")
+        if hi - lo >= MAX_SEEDS or len(seeds) + hi - lo >= MAX_SEEDS:
+            raise SweepError(f"bad --seeds {spec!r}: more than {MAX_SEEDS:,} seeds")
         seeds += [s for s in range(lo, hi + 1) if s not in seeds]
     return seeds
 
 
 def parse_scenarios(spec: str, robots: int) -> list[str]:
     """'all' -> the paper's 17 scenarios; else a comma list, each checked against `robots`."""
-    names = list(pert.SCENARIO_NAMES) if spec.strip() == "all" else [s.strip() for s in spec.split(",")]
+    # Only spaces around commas are forgiven: a newline or tab would end up in a directory name.
+    names = list(pert.SCENARIO_NAMES) if spec.strip(" ") == "all" else [s.strip(" ") for s in spec.split(",")]
     if not all(names):
         raise SweepError(f"bad --scenarios {spec!r}: empty name")
     for name in names:
@@ -173,10 +181,33 @@ class SweepResult:
         return self.env_steps / max(self.wall_s, 1e-9)
 
 
+def check_clearable(run: Run) -> None:
+    """An incomplete run may be cleared only if this sweep created it and it holds nothing else."""
+    if not run.path.exists() or run.path.is_dir() and is_empty_run_dir(run.path):
+        return
+    if not run.path.is_dir():
+        raise SweepError(f"{run.path} is a file, not a run directory; move it away or choose another --out")
+    if not (run.path / SWEEP_MARKER).is_file():
+        raise SweepError(
+            f"{run.path} is incomplete and was not created by sweeps.run (no {SWEEP_MARKER}); "
+            f"it is left alone: resume it with train.py --resume, or move it away"
+        )
+    extra = foreign_files(run.path)
+    if extra:
+        raise SweepError(f"{run.path} holds files the sweep did not write ({', '.join(extra)}); move them away")
+
+
 def _clear(run: Run, log: Log) -> None:
+    """Remove what the sweep wrote in `run` (check_clearable first) and mark it as the sweep's."""
     if run.path.exists():
         log(f"clearing incomplete run {run.name} (it restarts from scratch)")
-        shutil.rmtree(run.path)
+        remove_run_files(run.path)
+    run.path.mkdir(parents=True, exist_ok=True)
+    _mark(run.path)
+
+
+def _mark(path: Path) -> None:
+    (path / SWEEP_MARKER).write_text("created by sweeps.run: it may clear this directory if incomplete\n")
 
 
 class _Progress:
@@ -224,9 +255,33 @@ def run_sweep(
     if not todo:
         log("nothing to train")
         return SweepResult([r.name for r in done], [], 0, 0.0)
-    for r in todo:
-        _clear(r, log)
-    progress = _Progress(len(runs), len(done), todo, len(groups), log)
+    # Existing directories are locked first (a process training in one is named), then all
+    # are checked before any is cleared, and only then are the missing ones created.
+    with lock_runs([r.path for r in todo if r.path.is_dir()]):
+        for r in todo:
+            check_clearable(r)
+        with lock_runs([r.path for r in todo]):  # nothing else may train in them meanwhile
+            for r in todo:
+                _clear(r, log)
+            _train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log)
+    steps = sum(r.env_steps for r in todo)
+    wall = time.perf_counter() - t0
+    rate = steps / max(wall, 1e-9)
+    log(f"sweep done: {len(todo)} run(s), {steps:,} env steps in {wall:,.0f}s ({rate:,.0f} env-steps/s)")
+    return SweepResult([r.name for r in done], [r.name for r in todo], steps, wall)
+
+
+def _train_groups(
+    groups: list[list[Run]],
+    n_runs: int,
+    n_done: int,
+    todo: list[Run],
+    backend: str,
+    address: str | None,
+    cpus_per_task: float,
+    log: Log,
+) -> None:
+    progress = _Progress(n_runs, n_done, todo, len(groups), log)
     if backend == "local":
         for i, group in enumerate(groups, 1):
             log(f"group {i}/{len(groups)}: training {', '.join(r.name for r in group)}")
@@ -237,11 +292,6 @@ def run_sweep(
             progress.group_done(i, group)
     else:
         _run_ray(groups, address, cpus_per_task, progress, log)
-    steps = sum(r.env_steps for r in todo)
-    wall = time.perf_counter() - t0
-    rate = steps / max(wall, 1e-9)
-    log(f"sweep done: {len(todo)} run(s), {steps:,} env steps in {wall:,.0f}s ({rate:,.0f} env-steps/s)")
-    return SweepResult([r.name for r in done], [r.name for r in todo], steps, wall)
 
 
 def _pack(path: Path) -> bytes:
@@ -292,9 +342,9 @@ def _run_ray(groups: list[list[Run]], address: str | None, cpus_per_task: float,
         for name, data in packed:
             dest = group[0].path.parent
             dest.mkdir(parents=True, exist_ok=True)
-            if (dest / name).exists():
-                shutil.rmtree(dest / name)
+            remove_run_files(dest / name)  # what _clear left: the marker and the lock file
             _unpack(data, dest)
+            _mark(dest / name)
         progress.group_done(i, group)
     if failed:
         raise GroupFailed(f"{len(failed)} of {len(groups)} Ray task(s) failed (groups {failed}); rerun to retry them")
@@ -386,14 +436,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=DEFAULT_PRESET,
         help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
     )
-    p.add_argument("--robots", type=int, help="robots sharing the policy (default 30)")
-    p.add_argument("--max-episode-steps", type=int, help="episode time limit in control steps (default 1200)")
+    p.add_argument("--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="robots sharing the policy (default 30)")
+    p.add_argument(
+        "--max-episode-steps",
+        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
+        help="episode time limit in control steps (default 1200)",
+    )
     cli.add_arm_options(p)
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
-    p.add_argument("--eval-episodes", type=int, help="deterministic evaluation episodes per robot (default 2)")
+    p.add_argument(
+        "--eval-episodes",
+        type=cli.bounded(1, validate.MAX_EPISODES),
+        help="deterministic evaluation episodes per robot (default 2)",
+    )
     p.add_argument(
         "--batch",
-        type=int,
+        type=cli.bounded(1, MAX_SEEDS * len(pert.SCENARIO_NAMES)),
         help="at most this many runs per compiled program (default: all at once); an interrupted group "
         "restarts from scratch, so smaller groups bound what an interruption costs",
     )
@@ -401,7 +459,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--address", help="Ray cluster address ('auto', 'ray://host:10001'); default: a local Ray")
     p.add_argument(
         "--cpus-per-task",
-        type=float,
+        type=cli.number,
         default=1,
         help="CPUs Ray reserves per group: a node's core count gives each program a node (default 1)",
     )
@@ -415,8 +473,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--steps must be > 0, got {args.steps}")
     for flag in ("robots", "max_episode_steps", "eval_every", "eval_episodes", "batch", "cpus_per_task"):
         value = getattr(args, flag)
-        if value is not None and value <= 0:
-            p.error(f"--{flag.replace('_', '-')} must be > 0, got {value}")
+        if value is not None and not 0 < value <= 4096:  # 4096: more cores than any one node has
+            p.error(f"--{flag.replace('_', '-')} must be in (0, 4096], got {value}")
     if args.address is not None and args.backend != "ray":
         p.error("--address needs --backend ray")
     if args.compare_sequential and args.backend != "local":
@@ -451,10 +509,13 @@ def main(argv: list[str] | None = None) -> int:
                 raise SweepError(f"--compare-sequential needs a new or empty --out; {args.out} is not empty")
         else:
             check_out_dir(args.out)
+        run_io.check_writable_dir(args.out, "--out")
         runs = plan(base, scenarios, seeds, args.out)
+        for r in runs:
+            validate.check_config(r.config)
         if not args.compare_sequential:
             split_complete(runs)  # a mismatching complete run fails here, before any training
-    except SweepError as e:
+    except (SweepError, run_io.RunError, ValueError, TypeError) as e:
         print(f"sweeps.run: error: {e}", file=sys.stderr)
         return 2
 

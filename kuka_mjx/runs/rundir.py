@@ -1,0 +1,149 @@
+"""What keeps a run directory whole: atomic file replacement and one process at a time.
+
+`write_atomic` replaces a file so that a crash at any instant leaves either the old or the
+new contents, never a mix. `lock_runs` holds `.lock` in each run directory (filelock, an
+OS lock that dies with its process, so a SIGKILL never leaves a stale lock); the lock file
+records who holds it, so a second process can say whom it is waiting for.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import errno
+import json
+import os
+import shutil
+import socket
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import filelock
+
+from kuka_mjx.runs.config import RunError
+
+LOCK_NAME = ".lock"
+# Written by sweeps.run into each run directory it creates: only such a directory may be cleared.
+SWEEP_MARKER = ".sweep-created"
+# Everything train_runs (and a sweep) writes at a run directory's top level; `*.tmp` are
+# write_atomic's and orbax's temporaries.
+RUN_LAYOUT = frozenset(
+    {
+        "config.json", "metrics.csv", "timing.csv", "tb", "checkpoints", "checkpoint_digests", "curves.png",
+        "policy", "final.json", LOCK_NAME, SWEEP_MARKER,
+    }
+)  # fmt: skip
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Replace `path` by `text`: written to a temporary file, fsynced, then renamed over it."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    # The rename itself reaches the disk only with the directory's entry.
+    fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def check_writable_dir(path: Path, flag: str) -> None:
+    """`path` is a directory, or can be created as one: a RunError otherwise (checked before any work)."""
+    probe = path
+    while not probe.exists():
+        if probe.is_symlink():  # a dangling symlink
+            raise RunError(f"{flag} {path}: {probe} is a broken symbolic link")
+        probe = probe.parent
+    if not probe.is_dir():
+        what = "is a file" if probe == path else f"is under the file {probe}"
+        raise RunError(f"{flag} {path} {what}; pass a directory")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise RunError(f"{flag} {path}: {probe} is not writable")
+
+
+def check_writable_file(path: Path, flag: str) -> None:
+    """`path` can be written as a file (its directory exists or can be made): a RunError otherwise."""
+    if path.is_dir():
+        raise RunError(f"{flag} {path} is a directory; pass a file name")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise RunError(f"{flag} {path} is not writable")
+    check_writable_dir(path.parent, flag)
+
+
+def is_empty_run_dir(run_dir: Path) -> bool:
+    """Nothing in `run_dir` but (maybe) a lock file or a sweep's marker: nothing trained yet."""
+    return not any(p.name not in (LOCK_NAME, SWEEP_MARKER) for p in run_dir.iterdir())
+
+
+def check_new_run_dir(run_dir: Path) -> None:
+    """A new run may go only into a missing or empty directory (a lock file or sweep marker aside)."""
+    if run_dir.is_dir() and not is_empty_run_dir(run_dir):
+        raise RunError(f"{run_dir} already exists and is not empty; pass --resume {run_dir} or choose another --out")
+
+
+def foreign_files(run_dir: Path) -> list[str]:
+    """Entries at `run_dir`'s top level that no run or sweep writes (a user's files)."""
+    return sorted(p.name for p in run_dir.iterdir() if p.name not in RUN_LAYOUT and not p.name.endswith(".tmp"))
+
+
+def remove_run_files(run_dir: Path) -> None:
+    """Delete what a run writes in `run_dir` (RUN_LAYOUT, temporaries), and the directory if
+    nothing else is left: a user's file in it is never removed."""
+    if not run_dir.is_dir():
+        return
+    for p in run_dir.iterdir():
+        if p.name in RUN_LAYOUT or p.name.endswith(".tmp"):
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+    with contextlib.suppress(OSError):
+        run_dir.rmdir()
+
+
+def _holder(lock_file: Path) -> str:
+    try:
+        info = json.loads(lock_file.read_text())
+        return f"pid {int(info['pid'])} on {info['host']} (since {info['since']})"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "another process (its lock file names no holder)"
+
+
+def _acquire(run_dir: Path) -> filelock.BaseFileLock:
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        lock = filelock.FileLock(run_dir / LOCK_NAME, timeout=0)
+        lock.acquire()
+    except filelock.Timeout:
+        raise RunError(f"{run_dir} is in use by {_holder(run_dir / LOCK_NAME)}; wait for it to finish") from None
+    except OSError as e:
+        reason = "read-only" if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM) else e.strerror
+        raise RunError(f"cannot lock {run_dir} ({reason}); a run directory must be writable") from None
+    # Written through the locked descriptor: the lock file itself names its holder.
+    fd = lock._context.lock_file_fd
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    info = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": stamp}).encode()
+    if fd is not None:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, info, 0)
+    return lock
+
+
+# Directories this process holds: a sweep locks its runs, then train_runs locks them again.
+_HELD: set[Path] = set()
+
+
+@contextlib.contextmanager
+def lock_runs(run_dirs: Sequence[Path]) -> Iterator[None]:
+    """Hold the lock of every directory in `run_dirs` (created if missing), or a RunError naming
+    the holder. Re-entrant within a process."""
+    with contextlib.ExitStack() as stack:
+        for d in run_dirs:
+            key = Path(d).absolute()
+            if key in _HELD:
+                continue
+            stack.callback(_acquire(Path(d)).release)
+            _HELD.add(key)
+            stack.callback(_HELD.discard, key)
+        yield

@@ -1,0 +1,84 @@
+"""The one validation layer every entry point goes through (train, sweeps, evaluate, rollout,
+export, bench, the Gymnasium env): numbers finite and within sane bounds, names ASCII and exact.
+
+Each bound says why it is what it is. They are far beyond any real study, and exist so that a
+typo (`--steps 1e30`, `--robots 1000000000000`) is a one-line error before any work instead of
+a MemoryError, an OverflowError or a run with an ETA of 10^26 s. Errors are ValueError (bad
+value) or TypeError (wrong type), with the message the command line prints.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from kuka_mjx.runs.config import TrainConfig
+
+# 1e11 env steps: ~3 years at the ~1,000 env-steps/s of a 2-core CPU, ~12 days at 10^5/s on a
+# GPU; 25,000x the paper's 4e6. Also keeps every count well inside int64.
+MAX_STEPS = 10**11
+# 1024 robots: 34x the paper's 30; the vmapped simulation state grows linearly with it.
+MAX_ROBOTS = 1024
+# JAX's PRNGKey keeps 32 bits of the seed (x64 off); a larger seed overflows or aliases.
+MAX_SEED = 2**32 - 1
+# 1000 deterministic episodes per robot: 50x evaluate's default 20 (the standard error is
+# then below 0.016 per robot); the evaluation is one compiled loop of episodes x length.
+MAX_EPISODES = 1000
+# 100,000 control steps per episode: 83x the task's 1200-step limit.
+MAX_EPISODE_STEPS = 100_000
+# Perturbations are in metres (observation offsets, commanded displacement errors): 1 m is
+# more than the iiwa's 0.8 m reach, so a larger error is no longer a sensing/actuation error
+# of this arm (and 3e38 overflows float32 to inf).
+MAX_MAGNITUDE = 1.0
+# 4096 pixels: the largest offscreen framebuffer OSMesa and common GL drivers allocate.
+MAX_FRAME = 4096
+
+# option name -> (TrainConfig flat field, lowest, highest)
+CONFIG_BOUNDS: dict[str, tuple[str, int, int]] = {
+    "--steps": ("total_steps", 1, MAX_STEPS),
+    "--eval-every": ("eval_every", 1, MAX_STEPS),
+    "--robots": ("robots", 1, MAX_ROBOTS),
+    "--seed": ("seed", 0, MAX_SEED),
+    "--eval-episodes": ("eval_episodes", 1, MAX_EPISODES),
+    "--max-episode-steps": ("max_episode_steps", 1, MAX_EPISODE_STEPS),
+}
+
+
+def whole(flag: str, value: Any, lo: int, hi: int) -> int:
+    """`value` as an int in [lo, hi]; TypeError for a non-integer type, ValueError out of range."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{flag} must be a whole number, got {value!r}")
+    if not lo <= value <= hi:
+        raise ValueError(f"{flag} must be in [{lo:,}, {hi:,}], got {value:,}")
+    return int(value)
+
+
+def real(flag: str, value: Any, lo: float, hi: float) -> float:
+    """`value` as a finite float in [lo, hi]; TypeError for a non-number, ValueError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{flag} must be a number, got {value!r}")
+    if not math.isfinite(value) or not lo <= value <= hi:
+        raise ValueError(f"{flag} must be a finite number in [{lo:g}, {hi:g}], got {value!r}")
+    return float(value)
+
+
+def name(flag: str, value: Any) -> str:
+    """An exact ASCII name: no whitespace, control or non-ASCII characters (they would end up in
+    directory names, and Unicode digits read as other numbers)."""
+    if not isinstance(value, str):
+        raise TypeError(f"{flag} must be a string, got {value!r}")
+    if not value or not value.isascii() or not value.isprintable() or value != value.strip() or " " in value:
+        raise ValueError(f"{flag} {value!r} is not a valid name (ASCII letters, digits and '-' only)")
+    return value
+
+
+def check_config(config: TrainConfig) -> None:
+    """Every number and name of `config` the commands take, checked as the options are."""
+    for flag, (field, lo, hi) in CONFIG_BOUNDS.items():
+        whole(flag, config.get(field), lo, hi)
+    name("--scenario", config.scenario)
+    if config.magnitude is not None:
+        real("--magnitude", config.magnitude, 0.0, MAX_MAGNITUDE)
+    config.make_scenario()  # unknown scenario, more perturbed robots than robots

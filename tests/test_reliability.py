@@ -1,0 +1,342 @@
+"""Issue 14: faults that must lose nothing, and bad input that must be one line and exit 2.
+
+Every test reuses the session's tiny finished run (conftest.tiny_run); the few resumes train
+one update each on the already-compiled program.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kuka_mjx import runs as run_io
+from kuka_mjx.deploy import policy as policy_io
+from kuka_mjx.runs import loop, rundir, train
+from kuka_mjx.runs.checkpoint import verified_step
+from kuka_mjx.study import sweep
+from tests.conftest import TINY_ARGS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run_main(main, argv: list[str]) -> tuple[int, str, str]:
+    """A CLI's main in-process: (exit code, stdout, stderr); argparse errors exit through SystemExit."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 0 if e.code is None else 2
+    return code, out.getvalue(), err.getvalue()
+
+
+def snapshot(path: Path) -> dict[str, bytes]:
+    """Every file's bytes, but the lock file's: each process that takes the lock writes its pid there."""
+    files = (p for p in sorted(path.rglob("*")) if p.is_file() and p.name != rundir.LOCK_NAME)
+    return {str(p.relative_to(path)): p.read_bytes() for p in files}
+
+
+@pytest.fixture()
+def resumable(tiny_run, tmp_path) -> Path:
+    """The tiny run as if killed after its last evaluation row but before that checkpoint:
+    metrics.csv has 3 rows, the newest complete checkpoint is at update 4 (2 rows)."""
+    src, _ = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    last = max(int(d.name) for d in (run / "checkpoints").iterdir() if d.name.isdigit())
+    shutil.rmtree(run / "checkpoints" / str(last))
+    (run / "checkpoint_digests" / f"{last}.json").unlink()
+    for name in ("final.json", "curves.png"):
+        (run / name).unlink()
+    shutil.rmtree(run / "policy")
+    return run
+
+
+class Killed(BaseException):
+    """Stands in for SIGKILL: nothing in the code under test catches a BaseException subclass."""
+
+
+# -- 1: metrics.csv on resume -----------------------------------------------------------------
+
+
+def test_kill_during_resume_rewrite_keeps_metrics_and_resumes_identically(tiny_run, resumable, monkeypatch):
+    src, _ = tiny_run
+    before = (resumable / "metrics.csv").read_bytes()
+    real_replace = os.replace
+
+    def killed_at_rename(a, b):  # the new file is written and fsynced; the rename never happens
+        if str(b).endswith("metrics.csv"):
+            raise Killed
+        real_replace(a, b)
+
+    monkeypatch.setattr(rundir.os, "replace", killed_at_rename)
+    with pytest.raises(Killed):
+        train.main(["--resume", str(resumable)])
+    assert (resumable / "metrics.csv").read_bytes() == before  # the previous file, intact
+    monkeypatch.setattr(rundir.os, "replace", real_replace)
+    code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 0, err
+    assert (resumable / "metrics.csv").read_bytes() == (src / "metrics.csv").read_bytes()
+    assert not list(resumable.glob("*.tmp"))
+
+
+def test_row_cut_off_mid_append_is_dropped_on_resume(tiny_run, resumable):
+    src, _ = tiny_run
+    text = (resumable / "metrics.csv").read_text()
+    (resumable / "metrics.csv").write_text(text[: len(text) - 40])  # the last row half written
+    code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 0, err
+    assert (resumable / "metrics.csv").read_bytes() == (src / "metrics.csv").read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda t: "\n".join(t.split("\n")[:1] + t.split("\n")[2:]), "no row at env step 1,280"),
+        (lambda t: "", "no valid header"),
+        (lambda t: t.replace(",", ",x", 1).replace("\n", "\nzz,", 2), "is corrupt"),
+        (None, "metrics.csv is missing"),
+    ],
+)
+def test_metrics_not_matching_the_checkpoint_is_a_one_line_error(resumable, damage, message):
+    path = resumable / "metrics.csv"
+    if damage is None:
+        path.unlink()
+    else:
+        path.write_text(damage(path.read_text()))
+    before = snapshot(resumable)
+    code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert snapshot(resumable) == before
+
+
+def test_empty_digest_is_named_in_one_line(resumable):
+    digest = sorted((resumable / "checkpoint_digests").glob("*.json"))[-1]
+    digest.write_text("")
+    code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 2 and err.count("\n") == 1 and f"{digest} is corrupt" in err, err
+
+
+def test_resume_without_checkpoints_creates_nothing(resumable):
+    shutil.rmtree(resumable / "checkpoints")
+    before = snapshot(resumable)
+    code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 2 and "no complete checkpoint" in err
+    assert snapshot(resumable) == before and not (resumable / "checkpoints").exists()
+
+
+def test_resume_accepts_the_runs_effective_magnitude(tiny_run, resumable):
+    src, _ = tiny_run
+    code, _, err = run_main(train.main, ["--resume", str(resumable), "--magnitude", "0.005"])
+    assert code == 0, err
+    assert (resumable / "metrics.csv").read_bytes() == (src / "metrics.csv").read_bytes()
+    code, _, err = run_main(train.main, ["--resume", str(src), "--magnitude", "0.006"])
+    assert code == 2 and "does not match" in err
+
+
+# -- 2: sweeps clear only what they wrote ----------------------------------------------------
+
+
+def _sweep_args(out: Path) -> list[str]:
+    return ["--scenarios", "IF2", "--seeds", "0", *TINY_ARGS[2:], "--out", str(out)]
+
+
+def test_sweep_refuses_to_clear_a_directory_it_did_not_create_or_holding_user_files(tmp_path):
+    out = tmp_path / "results"
+    run = out / "IF2-s0"
+    run.mkdir(parents=True)
+    (run / "notes.txt").write_text("mine")
+    code, _, err = run_main(sweep.main, _sweep_args(out))
+    assert code == 2 and err.count("\n") == 1 and "not created by sweeps.run" in err, err
+    assert (run / "notes.txt").read_text() == "mine"
+
+    (run / rundir.SWEEP_MARKER).write_text("")  # made by the sweep, but the user added a file
+    (run / "config.json").write_text("{}")
+    code, _, err = run_main(sweep.main, _sweep_args(out))
+    assert code == 2 and err.count("\n") == 1 and "files the sweep did not write (notes.txt)" in err, err
+    assert (run / "notes.txt").read_text() == "mine" and (run / "config.json").read_text() == "{}"
+
+
+# -- 3: one process per run directory --------------------------------------------------------
+
+HOLD = """
+import sys, time
+from pathlib import Path
+from kuka_mjx.runs.rundir import lock_runs
+with lock_runs([Path(sys.argv[1])]):
+    print("held", flush=True)
+    time.sleep(120)
+"""
+
+
+@contextlib.contextmanager
+def held_by_another_process(path: Path):
+    proc = subprocess.Popen([sys.executable, "-c", HOLD, str(path)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+        yield proc.pid
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_second_process_on_a_run_directory_exits_2_naming_the_holder(tiny_run, resumable, tmp_path):
+    fresh = tmp_path / "fresh"
+    with held_by_another_process(fresh) as pid:
+        code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(fresh)])
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        assert [p.name for p in fresh.iterdir()] == [rundir.LOCK_NAME]
+    before = snapshot(resumable)
+    with held_by_another_process(resumable) as pid:
+        code, _, err = run_main(train.main, ["--resume", str(resumable)])
+        assert code == 2 and f"in use by pid {pid}" in err, err
+        assert snapshot(resumable) == before
+    out = tmp_path / "results"
+    with held_by_another_process(out / "IF2-s0") as pid:
+        code, _, err = run_main(sweep.main, _sweep_args(out))
+        assert code == 2 and f"in use by pid {pid}" in err, err
+
+
+# -- 4: divergence ---------------------------------------------------------------------------
+
+
+def test_non_finite_parameters_stop_the_run_before_anything_is_written(tiny_config, tmp_path, monkeypatch):
+    real = loop._compiled(tiny_config.static_key())
+    calls = []
+
+    def poisoned_update(ts, n):  # the second update's parameters come out NaN
+        ts, metrics = real[2](ts, n)
+        calls.append(n)
+        if len(calls) == 2:
+            nan = jax_tree_nan(ts.params)
+            ts = ts.replace(params=nan)
+        return ts, metrics
+
+    monkeypatch.setattr(loop, "_compiled", lambda key: (real[0], real[1], poisoned_update, real[3]))
+    run = tmp_path / "run"
+    code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(run)])
+    assert code == 2 and err.count("\n") == 1 and "training diverged" in err, err
+    assert verified_step(run) == 2 and len((run / "metrics.csv").read_text().splitlines()) == 2
+    assert not (run / "policy").exists() and not (run / "final.json").exists()
+
+
+def jax_tree_nan(tree):
+    import jax
+    import jax.numpy as jnp
+
+    def nan(x):
+        x = jnp.asarray(x)
+        return jnp.full_like(x, jnp.nan) if jnp.issubdtype(x.dtype, jnp.inexact) else x
+
+    return jax.tree.map(nan, tree)
+
+
+def test_rollout_and_export_refuse_non_finite_weights(exported_run, tmp_path):
+    from kuka_mjx.deploy import export, rollout
+
+    run = tmp_path / "run"
+    shutil.copytree(exported_run.path, run)
+    weights = dict(np.load(run / "policy" / "weights.npz"))
+    weights["mean_bias"] = np.full_like(weights["mean_bias"], np.nan)
+    np.savez(run / "policy" / "weights.npz", **weights)
+    with pytest.raises(policy_io.PolicyError, match="non-finite"):
+        policy_io.load(run)
+    for main, extra in ((rollout.main, ["--episodes", "1"]), (export.main, ["--onnx", str(tmp_path / "p.onnx")])):
+        code, _, err = run_main(main, [str(run), *extra])
+        assert code == 2 and err.count("\n") == 1 and "non-finite" in err, err
+    assert not (tmp_path / "p.onnx").exists()
+    with pytest.raises(ValueError, match="non-finite"):
+        policy_io.export(tmp_path / "p", exported_run.params, jax_tree_nan(exported_run.normalizer), {})
+
+
+# -- 5: bad input ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--steps", "inf"], "argument --steps"),
+        (["--steps", "1e400"], "argument --steps"),
+        (["--steps", "1e30"], "argument --steps"),
+        (["--eval-every", "inf"], "argument --eval-every"),
+        (["--seed", "18446744073709551616"], "argument --seed"),
+        (["--robots", "1000000000000"], "argument --robots"),
+        (["--eval-episodes", "99999999999"], "argument --eval-episodes"),
+        (["--max-episode-steps", "99999999999"], "argument --max-episode-steps"),
+        (["--magnitude", "3e38"], "argument --magnitude"),
+        (["--magnitude", "nan"], "argument --magnitude"),
+        (["--scenario", "IF0"], "unknown scenario 'IF0'"),
+        (["--scenario", "IF5\n"], "is not a valid name"),
+        (["--scenario", "IF\u0665"], "is not a valid name"),
+        (["--robots", "\u0665"], "argument --robots"),
+    ],
+)
+def test_bad_numbers_and_names_exit_2_writing_nothing(tmp_path, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run_main(train.main, [*TINY_ARGS, *args, "--out", str(tmp_path / "new")])
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_out_is_refused_before_any_work(tmp_path):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for out, message in ((a_file, "is a file"), (a_file / "run", "is under the file")):
+        code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(out)])
+        assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert a_file.read_text() == "x"
+
+
+def test_python_api_errors_are_value_errors_with_the_cli_message(tiny_config, tmp_path):
+    with pytest.raises(ValueError, match=r"--steps must be in \[1, 100,000,000,000\]"):
+        run_io.train_runs([tiny_config.with_fields(total_steps=10**30)], [tmp_path / "r"])
+    with pytest.raises(TypeError, match="--robots must be a whole number"):
+        run_io.train_runs([tiny_config.with_fields(robots=4.0)], [tmp_path / "r"])
+    assert not (tmp_path / "r").exists()
+
+
+def _catches(pid: int, sig: int) -> bool:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_early_signal_is_never_swallowed(tmp_path, sig):
+    """A signal during the imports (1-2.5 s after start) used to be raised inside a JAX gc
+    callback and dropped: the run then finished with exit 0. It must exit 130, and not
+    suggest --resume for a run that has no checkpoint."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TINY_ARGS, "--out", str(run)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.time() + 60
+    # SIGTERM is caught once train.py's handler is in place (Python catches SIGINT from the start)
+    while not _catches(proc.pid, signal.SIGTERM) and time.time() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "--resume" not in err and "nothing to resume" in err
+    assert not run.exists()
+
+
+def test_magnitude_bound_is_documented_and_enforced():
+    from kuka_mjx import perturbations as pert
+    from kuka_mjx import validate
+
+    assert math.isclose(validate.MAX_MAGNITUDE, 1.0)
+    pert.scenario("IV25", 30, validate.MAX_MAGNITUDE)
+    with pytest.raises(ValueError, match=r"magnitude must be a finite number in \[0, 1\]"):
+        pert.scenario("IV25", 30, 3e38)
