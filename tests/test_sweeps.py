@@ -218,7 +218,7 @@ def test_complete_run_with_another_config_is_an_error(tiny_sweep):
         (["--seeds", "a,b"], "bad --seeds"),
         (["--steps", "0"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
         (["--steps", "-5"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
-        (["--steps", "inf"], "argument --steps: must be a whole number of steps in [1, 1e+11]"),
+        (["--steps", "inf"], "argument --steps: not a number: 'inf'"),
         (["--seeds", "18446744073709551616"], "bad --seeds"),
         (["--seeds", "0-4294967296"], "seeds must be <= 4294967295"),
         (["--seeds", "\u0665"], "bad --seeds"),

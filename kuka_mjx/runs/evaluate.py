@@ -26,10 +26,11 @@ from typing import Any
 
 import jax
 
-from kuka_mjx import cli
+from kuka_mjx import cli, validate
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import GROUPS, RunError
 from kuka_mjx.runs.config import make_algo
+from kuka_mjx.runs.rundir import check_writable_file
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -37,8 +38,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         prog="python -m kuka_mjx.evaluate", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("runs", nargs="+", type=Path, metavar="RUN_DIR", help="run directories written by train.py")
-    p.add_argument("--episodes", type=int, default=20, help="deterministic episodes per robot (default 20)")
-    p.add_argument("--seed", type=int, default=1000, help="evaluation seed: the block poses drawn (default 1000)")
+    p.add_argument(
+        "--episodes",
+        type=cli.bounded(1, validate.MAX_EPISODES),
+        default=20,
+        help="deterministic episodes per robot (default 20)",
+    )
+    p.add_argument(
+        "--seed",
+        type=cli.bounded(0, validate.MAX_SEED),
+        default=1000,
+        help="evaluation seed: the block poses drawn (default 1000)",
+    )
     p.add_argument("--json", type=Path, help="also write the results to this file")
     return p.parse_args(argv)
 
@@ -89,8 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         for d in args.runs:
             if not d.is_dir():
                 raise RunError(f"{d} is not a directory")
-        if args.json is not None and not args.json.parent.is_dir():
-            raise RunError(f"cannot write {args.json}: {args.json.parent} is not a directory")
+        if args.json is not None:  # checked before the evaluation's work, not after it
+            check_writable_file(args.json, "--json")
         results = evaluate_runs(args.runs, args.episodes, args.seed)
     except RunError as e:
         print(f"python -m kuka_mjx.evaluate: error: {e}", file=sys.stderr)
