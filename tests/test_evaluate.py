@@ -59,7 +59,7 @@ def test_module_entry_point_exits_2_on_bad_input(tmp_path):
     ("args", "message"),
     [
         (["{missing}"], "is not a directory"),
-        (["{run}", "--episodes", "0"], "--episodes must be >= 1"),
+        (["{run}", "--episodes", "0"], "argument --episodes: must be in [1, 1,000]"),
         (["{empty}"], "is not a run directory"),
         (["{run}", "--json", "{missing}/x.json"], "cannot write"),
     ],
@@ -69,6 +69,10 @@ def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message)
     (tmp_path / "empty").mkdir()
     names = {"run": run_dir, "missing": tmp_path / "nope", "empty": tmp_path / "empty"}
     argv = [a.format(**names) for a in args]
-    assert evaluate.main(argv) == 2
+    try:
+        code = evaluate.main(argv)
+    except SystemExit as e:  # option errors (e.g. --episodes out of bounds) exit through argparse
+        code = e.code
+    assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err

@@ -66,11 +66,13 @@ def check_writable_dir(path: Path, flag: str) -> None:
 
 
 def check_writable_file(path: Path, flag: str) -> None:
-    """`path` can be written as a file (its directory exists or can be made): a RunError otherwise."""
+    """`path` can be written as a file in an existing directory: a RunError otherwise."""
     if path.is_dir():
         raise RunError(f"{flag} {path} is a directory; pass a file name")
     if path.exists() and not os.access(path, os.W_OK):
         raise RunError(f"{flag} {path} is not writable")
+    if not path.parent.is_dir():
+        raise RunError(f"cannot write {flag} {path}: {path.parent} is not a directory")
     check_writable_dir(path.parent, flag)
 
 
