@@ -52,7 +52,7 @@ import numpy as np
 from mujoco import mjx
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.envs.reach import ASSET, ReachEnv, load_model
+from kuka_mjx.envs.reach import ASSET, ReachConfig, ReachEnv, ik_joint_step, load_model, rate_limit
 from kuka_mjx.envs.wrappers import training_env
 from kuka_mjx.runs.config import TrainConfig, make_algo
 
@@ -77,6 +77,7 @@ class Plan:
     cmujoco_seconds: float = 4.0
     pybullet_seconds: float = 12.0  # long enough for several episodes (resets, scripted grasps)
     profile_robots: int = 1024
+    arm_robots: int = 1024  # the kinematic (default) and the dynamic arm, measured side by side
     profile_steps: int = 50
     profile_seconds: float = 1.5
     # Parts of the breakdown to run (keys of `profile_parts`); None: all of them. Each costs
@@ -95,6 +96,7 @@ class Plan:
             cmujoco_seconds=0.3,
             pybullet_seconds=0.5,
             profile_robots=30,
+            arm_robots=30,
             profile_steps=5,
             profile_seconds=0.2,
         )
@@ -468,8 +470,18 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
     data = state.pipeline_state
     target, target_yaw = state.info["target"], state.info["target_yaw"]
 
+    def joint_targets(d: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
+        q = d.qpos[: env.ids.nq_arm]
+        dq = ik_joint_step(env.config, env.ids.read(d), target, target_yaw, q, env.home_qpos, jnp)
+        return rate_limit(env.config, env.mj_model, d.ctrl, q + dq, jnp)
+
     def ik(d: mjx.Data) -> mjx.Data:
-        return d.replace(ctrl=jax.vmap(env._joint_targets)(d, target, target_yaw))
+        return d.replace(ctrl=jax.vmap(joint_targets)(d, target, target_yaw))
+
+    kinematic = ReachEnv(dataclasses.replace(env.config, arm="kinematic"))
+
+    def kinematic_arm(d: mjx.Data) -> mjx.Data:
+        return jax.vmap(kinematic._arm_step)(d, target, target_yaw)
 
     def stage(f: Callable[[Any, mjx.Data], mjx.Data]) -> Callable[[mjx.Data], mjx.Data]:
         return jax.vmap(lambda d: f(m, d))
@@ -504,7 +516,8 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         ("physics.fwd_position", "mjx.fwd_position (all of the above rows in it)", stage(mjx.fwd_position)),
         ("physics.fwd_velocity", "mjx.fwd_velocity", stage(mjx.fwd_velocity)),
         ("physics", "physics step (ReachEnv._physics_step)", physics),
-        ("ik", "IK + rate limit (ReachEnv._joint_targets)", ik),
+        ("ik", "IK + rate limit (dynamic arm)", ik),
+        ("kinematic_arm", "kinematic arm step: IK + position law + mjx.kinematics (the default)", kinematic_arm),
     ]
 
     def timed(run: Callable[[Any], Any], carry: Any) -> tuple[float, float]:
@@ -627,6 +640,14 @@ def run(plan: Plan, log: Callable[[str], None] = print) -> dict[str, Any]:
             row["x_pybullet_with_episodes"] = row["env_steps_per_s"] / pyb["env_steps_per_s"]
         result["mjx_env"].append(row)
 
+    result["arms"] = []
+    for arm in ("kinematic", "dynamic"):
+        log(f"MJX reach env, {plan.arm_robots} robots, {arm} arm ...")
+        row = measure_env(ReachEnv(ReachConfig(arm=arm)), plan.arm_robots, plan)  # type: ignore[arg-type]
+        result["arms"].append({"arm": arm, **row})
+    kin, dyn = (a["env_steps_per_s"] for a in result["arms"])
+    result["arms_kinematic_vs_dynamic"] = kin / dyn
+
     if plan.ppo:
         log(f"PPO, {plan.ppo_robots} robots ...")
         result["ppo"] = ppo = measure_ppo(plan)
@@ -638,7 +659,8 @@ def run(plan: Plan, log: Callable[[str], None] = print) -> dict[str, Any]:
         result["ppo"] = SKIPPED_PPO
 
     log(f"profile, {plan.profile_robots} robots ...")
-    result["profile"] = profile_parts(env, plan)
+    # The parts of the dynamic arm's step, and the kinematic (default) arm's whole step beside them.
+    result["profile"] = profile_parts(ReachEnv(ReachConfig(arm="dynamic")), plan)
 
     ref_rows = [r for r in result["mjx_env"] if r["robots"] == 1024] or result["mjx_env"][-1:]
     ref = ref_rows[0]
@@ -703,6 +725,13 @@ def to_markdown(r: dict[str, Any]) -> str:
             e["compile_s"],
             e["cores_busy"],
         )
+    for a in r.get("arms", []):
+        row(
+            f"MJX reach env, {_robots(a['robots'])}, `--arm {a['arm']}`",
+            a["env_steps_per_s"],
+            a["compile_s"],
+            a["cores_busy"],
+        )
     if isinstance(ppo, dict):
         what = f"PPO training, {_robots(ppo['robots'])} ({ppo['scenario']})"
         row(what, ppo["env_steps_per_s"], ppo["compile_s"], ppo["cores_busy"])
@@ -722,6 +751,8 @@ def to_markdown(r: dict[str, Any]) -> str:
     else:
         row("PyBullet KukaGymEnv", pyb)
     lines.append("")
+    if "arms_kinematic_vs_dynamic" in r:
+        lines += [f"Kinematic arm vs dynamic arm, side by side: **{r['arms_kinematic_vs_dynamic']:.2f}x**.", ""]
     if isinstance(ppo, dict):
         share = (
             f"; {100 * ppo['fraction_of_env_rate']:.0f} % of the bare env rate" if "fraction_of_env_rate" in ppo else ""

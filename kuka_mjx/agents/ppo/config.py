@@ -7,7 +7,7 @@ import dataclasses
 
 @dataclasses.dataclass(frozen=True)
 class PPOConfig:
-    """Brax's clipped PPO as the study runs it (the paper: TF-Agents KL-penalty PPO, see README).
+    """Brax's clipped PPO as the study runs it (the paper's code: BatchPPO, KL-penalty PPO; see README).
 
     Defaults are the paper's released configuration where Brax allows, except the network width
     (the `paper` preset restores it; README, "Learning").

@@ -28,7 +28,7 @@ def make_networks(
         policy_hidden_layer_sizes=policy_hidden,
         value_hidden_layer_sizes=value_hidden,
         activation=ACTIVATIONS[activation],
-        distribution_type="normal",  # state-independent std, as TF-Agents' PPO
+        distribution_type="normal",  # state-independent std, as the original's BatchPPO
         noise_std_type="log",
         init_noise_std=float(jnp.exp(init_log_std)),
         mean_kernel_init_fn=jax.nn.initializers.orthogonal,
