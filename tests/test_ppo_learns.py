@@ -2,9 +2,9 @@
 
 Easy: 8 robots, the real arm's rated joint speeds and 100-step episodes, so that lowering
 the fingertip towards the block pays within an episode. Measured: the deterministic
-evaluation score goes from -483 (untrained) to about -330 after 240 updates (192k steps),
-while the same run with the advantages' sign flipped ends below -480. The margin asked for,
-100, sits between the two.
+evaluation score goes from -483 (untrained) to -309 after 240 updates (192k steps), while
+the same run with the advantages' sign flipped ends at -504. The margin asked for, 100,
+sits between the two.
 """
 
 from __future__ import annotations

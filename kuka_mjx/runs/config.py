@@ -123,6 +123,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "unroll_length": 20,
         "unrolls_per_update": 8,
         "update_epochs": 4,
+        "max_learning_rate": 1e-2,
     },
 }
 

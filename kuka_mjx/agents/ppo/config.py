@@ -16,7 +16,9 @@ class PPOConfig:
     learning_rate: float = 1e-4
     adaptive_kl: bool = True  # Brax's ADAPTIVE_KL schedule, nearest to the paper's KL target
     desired_kl: float = 0.01
-    max_learning_rate: float = 1e-2  # ceiling of the adaptive schedule (Brax's default)
+    # Ceiling of the adaptive schedule. Brax's default 1e-2 is where the rate sat all run on the
+    # original arm, and the late swings came with it (README, "Learning": 10 seeds, min 0.70).
+    max_learning_rate: float = 1e-3
     discounting: float = 0.995
     # 1: Monte-Carlo returns within the unroll, as the original's BatchPPO (README, "Learning":
     # with 0.95 and 20-step unrolls, 5 seeds on the original arm ended at 0.70-0.98).
