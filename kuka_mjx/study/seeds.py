@@ -43,7 +43,7 @@ def summary(successes: np.ndarray, seed: int = 0) -> dict[str, float]:
 
 def table(named: dict[str, Path], group: str) -> str:
     lines = [
-        f"| configuration | seeds | {group} success per seed (600 episodes each) | mean [95 % CI] | IQM | min |",
+        f"| configuration | seeds | {group} success per seed (re-evaluated) | mean [95 % CI] | IQM | min |",
         "|---|---|---|---|---|---|",
     ]
     for name, path in named.items():
