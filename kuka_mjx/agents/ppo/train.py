@@ -73,10 +73,15 @@ class PPO:
         self.make_policy = ppo_networks.make_inference_fn(self.networks)
         adam = optax.inject_hyperparams(optax.adam)(learning_rate=config.learning_rate)
         self.optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+        self._loss_and_grad = self._make_loss_and_grad()
+
+    def _make_loss_and_grad(self) -> Any:
+        """Our loss on advantages computed once per update (losses.py), or Brax's, which
+        recomputes GAE inside every sequence minibatch (`recompute_advantages`)."""
+        config = self.config
         if not config.recompute_advantages:
             loss = functools.partial(losses.ppo_loss, networks=self.networks, config=config)
-            self._loss_and_grad = jax.value_and_grad(loss, has_aux=True)
-            return
+            return jax.value_and_grad(loss, has_aux=True)
         loss = functools.partial(
             ppo_losses.compute_ppo_loss,
             ppo_network=self.networks,
@@ -86,7 +91,7 @@ class PPO:
             gae_lambda=config.gae_lambda,
             clipping_epsilon=config.clipping_epsilon,
         )
-        self._loss_and_grad = gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
+        return gradients.loss_and_pgrad(loss, pmap_axis_name=None, has_aux=True)
 
     # -- state --------------------------------------------------------------------
 
