@@ -19,8 +19,9 @@ if TYPE_CHECKING:
 # 1e11 env steps: ~3 years at the ~1,000 env-steps/s of a 2-core CPU, ~12 days at 10^5/s on a
 # GPU; 25,000x the paper's 4e6. Also keeps every count well inside int64.
 MAX_STEPS = 10**11
-# 1024 robots: 34x the paper's 30; the vmapped simulation state grows linearly with it.
-MAX_ROBOTS = 1024
+# 4096 robots: the benchmark's largest batch (kuka_mjx.bench measures 1-4096), 137x the paper's
+# 30; the vmapped simulation state grows linearly with it.
+MAX_ROBOTS = 4096
 # JAX's PRNGKey keeps 32 bits of the seed (x64 off); a larger seed overflows or aliases.
 MAX_SEED = 2**32 - 1
 # 1000 deterministic episodes per robot: 50x evaluate's default 20 (the standard error is
