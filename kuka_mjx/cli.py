@@ -15,7 +15,9 @@ class Parser(argparse.ArgumentParser):
     """argparse with one-line usage errors and exit code 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        # argparse echoes unrecognized arguments raw; a typed newline must not split the line.
+        shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
+        self.exit(2, f"{self.prog}: error: {shown}\n")
 
 
 # ASCII only: Python's int() and float() also read Unicode digits ('٥' is 5) and surrounding

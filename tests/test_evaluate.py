@@ -62,6 +62,7 @@ def test_module_entry_point_exits_2_on_bad_input(tmp_path):
         (["{run}", "--episodes", "0"], "argument --episodes: must be in [1, 1,000]"),
         (["{empty}"], "is not a run directory"),
         (["{run}", "--json", "{missing}/x.json"], "cannot write"),
+        (["{run}", "--json", "{run}/config.json"], "already exists; pass --force"),
     ],
 )
 def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message):
@@ -76,3 +77,13 @@ def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message)
     assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err
+
+
+def test_json_replaces_an_existing_file_only_with_force(tiny_run, tmp_path, capsys):
+    run_dir, _ = tiny_run
+    out = tmp_path / "eval.json"
+    out.write_text("keep\n")
+    assert evaluate.main([str(run_dir), "--episodes", "1", "--json", str(out)]) == 2
+    assert out.read_text() == "keep\n"
+    assert evaluate.main([str(run_dir), "--episodes", "1", "--json", str(out), "--force"]) == 0
+    assert json.loads(out.read_text())[0]["all"]["episodes"] == 4

@@ -9,6 +9,7 @@ tests/test_reliability.py's.
 
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 
@@ -20,14 +21,17 @@ from kuka_mjx.runs import evaluate, loop, train
 from kuka_mjx.study import report, sweep
 from tests.test_reliability import run_main, snapshot
 
-EXAMPLES = 60  # per command; README "Reliability" quotes the total
+# Per command; README "Reliability" quotes the total. The suite's cases are the same every run
+# (CI must not pass or fail by draw); KUKA_FUZZ_EXAMPLES=2000 draws that many fresh ones.
+DEEP = os.environ.get("KUKA_FUZZ_EXAMPLES")
+EXAMPLES = int(DEEP or 60)
 
 OPTIONS = {
     train.main: ["--scenario", "--seed", "--steps", "--robots", "--magnitude", "--max-episode-steps", "--eval-every",
                  "--eval-episodes", "--preset", "--out", "--resume", "--describe"],
     sweep.main: ["--scenarios", "--seeds", "--out", "--steps", "--robots", "--batch", "--eval-every",
                  "--cpus-per-task", "--backend", "--address"],
-    evaluate.main: ["--episodes", "--seed", "--json"],
+    evaluate.main: ["--episodes", "--seed", "--json"],  # not --force: it asks to replace a file
     report.main: [],
 }  # fmt: skip
 VALUES = st.one_of(
@@ -62,7 +66,13 @@ def test_random_argv_exits_0_or_2_in_one_line_and_leaves_the_run_alone(main, run
     monkeypatch.chdir(tmp_path)  # where a default runs/ would appear
     before = snapshot(run_copy)
 
-    @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        database=None,
+        derandomize=DEEP is None,
+    )
     @given(_argv(main, run_copy))
     def case(argv: list[str]) -> None:
         code, _, err = run_main(main, argv)

@@ -30,7 +30,7 @@ from kuka_mjx import cli, validate
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import GROUPS, RunError
 from kuka_mjx.runs.config import make_algo
-from kuka_mjx.runs.rundir import check_writable_file
+from kuka_mjx.runs.rundir import check_writable_file, write_atomic
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -50,7 +50,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=1000,
         help="evaluation seed: the block poses drawn (default 1000)",
     )
-    p.add_argument("--json", type=Path, help="also write the results to this file")
+    p.add_argument("--json", type=Path, help="also write the results to this new file")
+    p.add_argument("--force", action="store_true", help="let --json replace an existing file")
     return p.parse_args(argv)
 
 
@@ -101,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             if not d.is_dir():
                 raise RunError(f"{d} is not a directory")
         if args.json is not None:  # checked before the evaluation's work, not after it
-            check_writable_file(args.json, "--json")
+            check_writable_file(args.json, "--json", overwrite=args.force)
         results = evaluate_runs(args.runs, args.episodes, args.seed)
     except RunError as e:
         print(f"python -m kuka_mjx.evaluate: error: {e}", file=sys.stderr)
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     for row in results:
         print(format_row(row))
     if args.json is not None:
-        args.json.write_text(json.dumps(results, indent=2) + "\n")
+        write_atomic(args.json, json.dumps(results, indent=2) + "\n")
     return 0
 
 

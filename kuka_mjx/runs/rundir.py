@@ -65,10 +65,13 @@ def check_writable_dir(path: Path, flag: str) -> None:
         raise RunError(f"{flag} {path}: {probe} is not writable")
 
 
-def check_writable_file(path: Path, flag: str) -> None:
-    """`path` can be written as a file in an existing directory: a RunError otherwise."""
+def check_writable_file(path: Path, flag: str, overwrite: bool = False) -> None:
+    """`path` can be written as a file in an existing directory, and is new unless `overwrite`:
+    a RunError otherwise (a typo must not replace, say, a run's config.json)."""
     if path.is_dir():
         raise RunError(f"{flag} {path} is a directory; pass a file name")
+    if path.exists() and not overwrite:
+        raise RunError(f"{flag} {path} already exists; pass --force to replace it, or another file name")
     if path.exists() and not os.access(path, os.W_OK):
         raise RunError(f"{flag} {path} is not writable")
     if not path.parent.is_dir():
