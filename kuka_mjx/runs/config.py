@@ -103,7 +103,7 @@ def make_algo(config: TrainConfig) -> PPO:
     from kuka_mjx import envs
     from kuka_mjx.agents.ppo.train import PPO
 
-    return PPO(config.ppo, envs.make("reach", config.env), config.eval_episodes)
+    return PPO(config.ppo, envs.make("reach", config.env), config.eval_episodes, config.total_steps)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -113,6 +113,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
+    # The default with the rate annealed linearly to zero over the run (README, "Learning").
+    "anneal": {"anneal_learning_rate": True},
     # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
     # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
     "legacy": {

@@ -19,6 +19,10 @@ class PPOConfig:
     # Ceiling of the adaptive schedule. Brax's default 1e-2 is where the rate sat all run on the
     # original arm, and the late swings came with it (README, "Learning": 10 seeds, min 0.70).
     max_learning_rate: float = 1e-3
+    # Scale every step by 1 - (steps done / total steps), as CleanRL's `anneal_lr`: the rate
+    # (adaptive or fixed) reaches zero at the end of the budget, so the final policy is not the
+    # last sample of a full-rate random walk.
+    anneal_learning_rate: bool = False
     discounting: float = 0.995
     # 1: Monte-Carlo returns within the unroll, as the original's BatchPPO (README, "Learning":
     # with 0.95 and 20-step unrolls, 5 seeds on the original arm ended at 0.70-0.98).

@@ -57,8 +57,12 @@ class PPO:
     kuka_mjx.envs.wrappers and evaluates `eval_episodes` deterministic episodes per robot.
     """
 
-    def __init__(self, config: PPOConfig, env: Env, eval_episodes: int):
+    def __init__(self, config: PPOConfig, env: Env, eval_episodes: int, total_env_steps: int = 0):
+        """`total_env_steps`: the run's budget, over which `anneal_learning_rate` decays the rate."""
+        if config.anneal_learning_rate and total_env_steps < 1:
+            raise ValueError("anneal_learning_rate needs the run's total_env_steps")
         self.config = config
+        self.total_env_steps = total_env_steps
         self.env = env
         self.eval_episodes = eval_episodes
         self.networks = make_networks(
@@ -164,7 +168,11 @@ class PPO:
                 lambda x: jax.random.permutation(k_perm, x).reshape((cfg.num_minibatches, -1) + x.shape[1:]), data
             )
             keys = jax.random.split(k_grad, cfg.num_minibatches)
-            return jax.lax.scan(self._minibatch, carry, (shuffled, keys))
+            return jax.lax.scan(functools.partial(self._minibatch, scale=scale), carry, (shuffled, keys))
+
+        scale = jnp.ones((), jnp.float32)
+        if cfg.anneal_learning_rate:
+            scale = jnp.maximum(1.0 - ts.env_steps.astype(jnp.float32) / self.total_env_steps, 0.0)
 
         (opt_state, params, _), metrics = jax.lax.scan(
             epoch, (ts.opt_state, ts.params, ts.normalizer), jax.random.split(k_sgd, cfg.update_epochs)
@@ -189,7 +197,9 @@ class PPO:
         )
         return ts, metrics
 
-    def _minibatch(self, carry: Any, batch: tuple[Any, jax.Array]) -> tuple[Any, dict[str, jax.Array]]:
+    def _minibatch(
+        self, carry: Any, batch: tuple[Any, jax.Array], scale: jax.Array
+    ) -> tuple[Any, dict[str, jax.Array]]:
         opt_state, params, normalizer = carry
         data, key = batch
         (_, metrics), grads = self._loss_and_grad(params, normalizer, data, key)
@@ -200,8 +210,11 @@ class PPO:
             metrics["learning_rate"] = lr
         else:  # a constant rate, reported all the same: metrics.csv has the column either way
             metrics["learning_rate"] = jnp.asarray(self.config.learning_rate, jnp.float32)
+        metrics["learning_rate"] = metrics["learning_rate"] * scale
         updates, opt_state = self.optimizer.update(grads, opt_state)
-        params = optax.apply_updates(params, updates)
+        # Adam's step is linear in its rate: scaling the step anneals the rate without touching
+        # the adaptive schedule's own state.
+        params = optax.apply_updates(params, jax.tree.map(lambda u: u * scale, updates))
         keep = (
             "total_loss",
             "policy_loss",
