@@ -87,3 +87,40 @@ def test_json_replaces_an_existing_file_only_with_force(tiny_run, tmp_path, caps
     assert out.read_text() == "keep\n"
     assert evaluate.main([str(run_dir), "--episodes", "1", "--json", str(out), "--force"]) == 0
     assert json.loads(out.read_text())[0]["all"]["episodes"] == 4
+
+
+def test_under_another_scenario_regroups_the_robots(tiny_run):
+    """IF2 trained on 4 robots: under its own scenario the numbers are the default's; under
+    IF4 every robot is perturbed; under base none is."""
+    run_dir, _ = tiny_run
+    (own,) = evaluate.evaluate_runs([run_dir], 2, 1000)
+    (same,) = evaluate.evaluate_runs([run_dir], 2, 1000, under="IF2")
+    assert {g: same[g] for g in ("all", "clean", "perturbed")} == {g: own[g] for g in ("all", "clean", "perturbed")}
+    (every,) = evaluate.evaluate_runs([run_dir], 2, 1000, under="IF4", under_magnitude=0.02)
+    assert (every["clean"]["episodes"], every["perturbed"]["episodes"]) == (0, 8)
+    assert every["under"] == {"scenario": "IF4", "magnitude": 0.02}
+    assert every["all"]["success"] == every["perturbed"]["success"]
+    (none,) = evaluate.evaluate_runs([run_dir], 2, 1000, under="base")
+    assert (none["clean"]["episodes"], none["perturbed"]["episodes"]) == (8, 0)
+
+
+def test_wilson_interval_is_not_a_point_at_zero_or_one():
+    lo, hi = evaluate.wilson(1.0, 600)
+    assert hi == pytest.approx(1.0) and 0.99 < lo < 1.0  # 600/600: [0.9936, 1]
+    lo, hi = evaluate.wilson(0.5, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--under", "XX3"], "--under: unknown scenario 'XX3'"),
+        (["--under", "IF5"], "--under: scenario IF5 perturbs 5 robots but only 4"),
+        (["--magnitude", "0.01"], "pass --under SCENARIO with it"),
+    ],
+)
+def test_bad_under_is_one_line_exit_2(tiny_run, capsys, args, message):
+    run_dir, _ = tiny_run
+    assert evaluate.main([str(run_dir), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err, err

@@ -1,17 +1,20 @@
 """Re-evaluate trained runs on many fresh episodes, each group under its own perturbations.
 
   python -m kuka_mjx.evaluate RUN_DIR [RUN_DIR ...] --episodes 20 [--seed 1000] [--json out.json]
+  python -m kuka_mjx.evaluate RUN_DIR --under OF30 --magnitude 0.01   # every robot under OF, 1 cm
 
 A run's own evaluations use `eval_episodes` (default 2) episodes per robot, 60 in all: a
 success rate from 60 episodes carries a standard error of up to ±0.065. This tool restores
 each run's newest checkpoint (verified against its digest, as `--resume` does) and runs the
 same deterministic evaluation as training (`PPO.evaluate`) with `--episodes` per robot and
 an evaluation seed of its own, then prints success, score and length for all robots and the
-clean and perturbed groups, with the success rate's binomial standard error. Nothing in the
-run directory is written.
+clean and perturbed groups, with the success rate's 95 % Wilson interval. `--under` swaps
+each run's perturbations for another scenario's (the transfer question: does a policy
+trained under A work under B?). Nothing in the run directory is written.
 
 Bad input (a missing run, no or a corrupt checkpoint, runs of different configurations,
-episodes < 1, an unwritable --json) is a one-line error with exit code 2.
+episodes < 1, an unknown --under scenario, an unwritable or existing --json) is a one-line
+error with exit code 2.
 """
 
 from __future__ import annotations
@@ -25,9 +28,12 @@ from pathlib import Path
 from typing import Any
 
 import jax
+from scipy import stats
 
 from kuka_mjx import cli, validate
+from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
+from kuka_mjx.envs.reach import OBS_SIZE
 from kuka_mjx.runs import GROUPS, RunError
 from kuka_mjx.runs.config import make_algo
 from kuka_mjx.runs.rundir import check_writable_file, write_atomic
@@ -50,25 +56,52 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=1000,
         help="evaluation seed: the block poses drawn (default 1000)",
     )
+    p.add_argument(
+        "--under",
+        metavar="SCENARIO",
+        help="evaluate under this scenario's perturbations instead of each run's own (e.g. IF30: every robot IF)",
+    )
+    p.add_argument("--magnitude", type=cli.magnitude, help="the --under scenario's magnitude in metres")
     p.add_argument("--json", type=Path, help="also write the results to this new file")
     p.add_argument("--force", action="store_true", help="let --json replace an existing file")
     return p.parse_args(argv)
 
 
-def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[str, Any]]:
-    """Evaluate each run's newest checkpoint; one dict of group metrics per run."""
+def evaluate_runs(
+    run_dirs: list[Path],
+    episodes: int,
+    seed: int,
+    under: str | None = None,
+    under_magnitude: float | None = None,
+) -> list[dict[str, Any]]:
+    """Evaluate each run's newest checkpoint; one dict of group metrics per run.
+
+    `under` (a scenario name, with `under_magnitude`) evaluates every policy with its robots
+    under that scenario's perturbations instead of the ones it trained with: `IF30` on a
+    30-robot run puts every robot under IF, i.e. 30 new robots with an error unseen or seen.
+    """
     configs = [run_io.load_resumable(d) for d in run_dirs]
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
         raise RunError("runs evaluated together must share one configuration (all but scenario and seed)")
+    target = None
+    if under is not None:
+        try:
+            target = pert.scenario(under, configs[0].robots, under_magnitude)
+        except ValueError as e:
+            raise RunError(f"--under: {e}") from e
     algo = make_algo(dataclasses.replace(configs[0], eval_episodes=episodes))
     evaluate = jax.jit(algo.evaluate)
     results = []
     for run_dir, config in zip(run_dirs, configs):
         ts = run_io.restore_latest(run_dir, algo, config)
-        out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed)))
+        scenario = config.make_scenario() if target is None else target
+        out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed), scenario.stacked(OBS_SIZE)))
         row: dict[str, Any] = {"run": str(run_dir), "env_steps": int(ts.env_steps), "episodes_per_robot": episodes}
-        sizes = run_io.group_sizes(config)
+        if target is not None:
+            row["under"] = {"scenario": under, "magnitude": under_magnitude}
+        perturbed = int(scenario.perturbed_mask.sum())
+        sizes = {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
         for g in GROUPS:
             n = sizes[g] * episodes
             p = float(out[f"{g}_success"])  # nan for a group without robots
@@ -76,6 +109,7 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
                 "episodes": n,
                 "success": p,
                 "success_se": math.sqrt(p * (1 - p) / n) if n else float("nan"),
+                "success_ci95": wilson(p, n),
                 "score": float(out[f"{g}_score"]),
                 "length": float(out[f"{g}_length"]),
             }
@@ -83,12 +117,24 @@ def evaluate_runs(run_dirs: list[Path], episodes: int, seed: int) -> list[dict[s
     return results
 
 
+def wilson(p: float, n: int) -> list[float]:
+    """95 % Wilson interval of a success rate p over n episodes (nan for n = 0).
+
+    Unlike p ± 1.96 sqrt(p(1-p)/n) it does not shrink to a point at p = 0 or 1.
+    """
+    if not n or not math.isfinite(p):
+        return [float("nan"), float("nan")]
+    ci = stats.binomtest(round(p * n), n).proportion_ci(confidence_level=0.95, method="wilson")
+    return [float(ci.low), float(ci.high)]
+
+
 def format_row(row: dict[str, Any]) -> str:
     def group(g: str) -> str:
         r = row[g]
         if not r["episodes"]:
             return f"{g} -"
-        return f"{g} {r['success']:.3f} ± {r['success_se']:.3f} (n={r['episodes']}, score {r['score']:.0f})"
+        lo, hi = r["success_ci95"]
+        return f"{g} {r['success']:.3f} [{lo:.3f}, {hi:.3f}] (n={r['episodes']}, score {r['score']:.0f})"
 
     return f"{row['run']}  @{row['env_steps']:,} steps  " + "  ".join(group(g) for g in GROUPS)
 
@@ -96,6 +142,8 @@ def format_row(row: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
+        if args.magnitude is not None and args.under is None:
+            raise RunError("--magnitude is the --under scenario's; pass --under SCENARIO with it")
         if args.episodes < 1:
             raise RunError(f"--episodes must be >= 1, got {args.episodes}")
         for d in args.runs:
@@ -103,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                 raise RunError(f"{d} is not a directory")
         if args.json is not None:  # checked before the evaluation's work, not after it
             check_writable_file(args.json, "--json", overwrite=args.force)
-        results = evaluate_runs(args.runs, args.episodes, args.seed)
+        results = evaluate_runs(args.runs, args.episodes, args.seed, args.under, args.magnitude)
     except RunError as e:
         print(f"python -m kuka_mjx.evaluate: error: {e}", file=sys.stderr)
         return 2

@@ -228,14 +228,20 @@ class PPO:
 
     # -- evaluation ---------------------------------------------------------------
 
-    def evaluate(self, ts: TrainState, rng: jax.Array) -> dict[str, jax.Array]:
+    def evaluate(
+        self, ts: TrainState, rng: jax.Array, perturbations: pert.Perturbation | None = None
+    ) -> dict[str, jax.Array]:
         """Deterministic episodes with fresh blocks, each robot under its own perturbation.
 
         Every robot runs `self.eval_episodes` episodes; scores, success and lengths are
         reported for all robots and for the clean and perturbed groups separately.
+        `perturbations` (stacked per robot, as the training batch's) evaluates the policy under
+        other errors than it trained with; the groups are then that stack's.
         """
         episodes = self.eval_episodes
-        copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations_of(ts.env_state))
+        if perturbations is None:
+            perturbations = perturbations_of(ts.env_state)
+        copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations)
         batch = RobotBatch(self.env, copies)  # no auto-reset: each robot's episode ends once
         state = batch.reset(rng)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
