@@ -24,6 +24,7 @@ import dataclasses
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -80,14 +81,27 @@ def evaluate_runs(
     under that scenario's perturbations instead of the ones it trained with: `IF30` on a
     30-robot run puts every robot under IF, i.e. 30 new robots with an error unseen or seen.
     """
+    column = None if under is None else (under, under_magnitude)
+    return [rows[0] for rows in evaluate_matrix(run_dirs, episodes, seed, [column])]
+
+
+def evaluate_matrix(
+    run_dirs: list[Path],
+    episodes: int,
+    seed: int,
+    columns: list[tuple[str, float | None] | None],
+    done: Callable[[Path, list[dict[str, Any]]], None] | None = None,
+) -> list[list[dict[str, Any]]]:
+    """Each run under each column's (scenario, magnitude), None being the run's own; one
+    compiled evaluation serves them all. `done(run_dir, rows)` is called after each run."""
     configs = [run_io.load_resumable(d) for d in run_dirs]
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
         raise RunError("runs evaluated together must share one configuration (all but scenario and seed)")
-    target = None
-    if under is not None:
+    targets = []
+    for column in columns:
         try:
-            target = pert.scenario(under, configs[0].robots, under_magnitude)
+            targets.append(None if column is None else pert.scenario(column[0], configs[0].robots, column[1]))
         except ValueError as e:
             raise RunError(f"--under: {e}") from e
     algo = make_algo(dataclasses.replace(configs[0], eval_episodes=episodes))
@@ -95,26 +109,36 @@ def evaluate_runs(
     results = []
     for run_dir, config in zip(run_dirs, configs):
         ts = run_io.restore_latest(run_dir, algo, config)
-        scenario = config.make_scenario() if target is None else target
-        out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed), scenario.stacked(OBS_SIZE)))
-        row: dict[str, Any] = {"run": str(run_dir), "env_steps": int(ts.env_steps), "episodes_per_robot": episodes}
-        if target is not None:
-            row["under"] = {"scenario": under, "magnitude": under_magnitude}
-        perturbed = int(scenario.perturbed_mask.sum())
-        sizes = {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
-        for g in GROUPS:
-            n = sizes[g] * episodes
-            p = float(out[f"{g}_success"])  # nan for a group without robots
-            row[g] = {
-                "episodes": n,
-                "success": p,
-                "success_se": math.sqrt(p * (1 - p) / n) if n else float("nan"),
-                "success_ci95": wilson(p, n),
-                "score": float(out[f"{g}_score"]),
-                "length": float(out[f"{g}_length"]),
-            }
-        results.append(row)
+        rows = []
+        for column, target in zip(columns, targets):
+            scenario = config.make_scenario() if target is None else target
+            out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed), scenario.stacked(OBS_SIZE)))
+            row: dict[str, Any] = {"run": str(run_dir), "env_steps": int(ts.env_steps), "episodes_per_robot": episodes}
+            if column is not None:
+                row["under"] = {"scenario": column[0], "magnitude": column[1]}
+            rows.append(row | _groups(out, scenario, episodes))
+        if done is not None:
+            done(run_dir, rows)
+        results.append(rows)
     return results
+
+
+def _groups(out: dict[str, Any], scenario: pert.Scenario, episodes: int) -> dict[str, Any]:
+    perturbed = int(scenario.perturbed_mask.sum())
+    sizes = {"all": scenario.num_robots, "clean": scenario.num_robots - perturbed, "perturbed": perturbed}
+    groups = {}
+    for g in GROUPS:
+        n = sizes[g] * episodes
+        p = float(out[f"{g}_success"])  # nan for a group without robots
+        groups[g] = {
+            "episodes": n,
+            "success": p,
+            "success_se": math.sqrt(p * (1 - p) / n) if n else float("nan"),
+            "success_ci95": wilson(p, n),
+            "score": float(out[f"{g}_score"]),
+            "length": float(out[f"{g}_length"]),
+        }
+    return groups
 
 
 def wilson(p: float, n: int) -> list[float]:

@@ -1,0 +1,203 @@
+"""The transfer matrix: policies trained under one scenario, deployed under other errors.
+
+    python -m sweeps.transfer RESULTS/ --out DIR [--kinds IF,IV,OF,OV] [--magnitudes 0.005,0.015]
+
+Rows are the training scenarios of the complete runs in RESULTS (a sweep's directory; the
+seeds of one scenario are pooled). Columns are `clean` (no robot perturbed) and each kind at
+each magnitude with EVERY robot under it, so a cell says how a team of new robots with that
+error fares under the trained policy. A cell is the success over the seeds: the mean, with a
+95 % bootstrap interval over seeds from 3 seeds on, and a Wilson interval over the pooled
+episodes below that.
+
+DIR/transfer.json holds every (run, column) evaluation; rerunning the same command resumes
+from it (only missing runs are evaluated). DIR/TRANSFER.md is the table, DIR/transfer.png
+the heat map. DIR must be new or hold only these files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kuka_mjx import cli, validate
+from kuka_mjx import perturbations as pert
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs import RunError
+from kuka_mjx.runs.evaluate import evaluate_matrix, wilson
+from kuka_mjx.runs.rundir import check_writable_dir, write_atomic
+from kuka_mjx.study import seeds
+
+OUTPUTS = frozenset({"transfer.json", "TRANSFER.md", "transfer.png"})
+Column = tuple[str, float | None]  # (kind or "clean", magnitude)
+
+
+def columns(kinds: list[str], magnitudes: list[float]) -> list[Column]:
+    """`clean`, then each kind at each magnitude."""
+    return [("clean", None)] + [(k, m) for k in kinds for m in magnitudes]
+
+
+def label(column: Column) -> str:
+    kind, magnitude = column
+    return "clean" if kind == "clean" else f"{kind} {magnitude * 1000:g} mm"
+
+
+def scenario_of(column: Column, robots: int) -> tuple[str, float | None]:
+    """The column as a scenario for `robots` robots: every robot under the kind."""
+    kind, magnitude = column
+    return ("base", None) if kind == "clean" else (f"{kind}{robots}", magnitude)
+
+
+def training_name(config: Any) -> str:
+    return config.scenario if config.magnitude is None else f"{config.scenario}@{config.magnitude:g}"
+
+
+def run_transfer(
+    results: Path, out: Path, cols: list[Column], episodes: int, seed: int, log: Any = print
+) -> dict[str, Any]:
+    """Evaluate every complete run in `results` under every column; resumable through transfer.json."""
+    runs = sorted(d for d in results.iterdir() if d.is_dir() and run_io.is_complete(d))
+    if not runs:
+        raise RunError(f"{results} holds no complete run (a directory with config.json and final.json)")
+    settings = {"episodes": episodes, "seed": seed, "columns": [list(c) for c in cols]}
+    path = out / "transfer.json"
+    state: dict[str, Any] = {**settings, "runs": {}}
+    if path.exists():
+        state = json.loads(path.read_text())
+        if {k: state.get(k) for k in settings} != settings:
+            raise RunError(f"{path} was written with other --episodes/--seed/columns; choose another --out")
+    configs = {d: run_io.load_resumable(d) for d in runs}
+    todo: dict[Any, list[Path]] = collections.defaultdict(list)
+    for d in runs:
+        if str(d) not in state["runs"]:
+            todo[configs[d].static_key()].append(d)
+
+    def save(run_dir: Path, rows: list[dict[str, Any]]) -> None:
+        state["runs"][str(run_dir)] = {"training": training_name(configs[run_dir]), "rows": rows}
+        write_atomic(path, json.dumps(state, indent=1) + "\n")
+        log(f"transfer: {run_dir.name} evaluated under {len(rows)} columns")
+
+    for key, dirs in todo.items():
+        evaluate_matrix(dirs, episodes, seed, [scenario_of(c, key.robots) for c in cols], done=save)
+    return state
+
+
+def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[str, int], dict[str, float]]]:
+    """(training rows, columns, {(row, column index): mean, low, high, seeds}) of the `all` group."""
+    cols = [tuple(c) for c in state["columns"]]
+    by_row: dict[str, list[list[dict[str, Any]]]] = collections.defaultdict(list)
+    for entry in state["runs"].values():
+        by_row[entry["training"]].append(entry["rows"])
+    order = sorted(by_row, key=lambda n: (n != "base", n))
+    table = {}
+    for name in order:
+        for j in range(len(cols)):
+            rows = [r[j]["all"] for r in by_row[name]]
+            s = np.array([r["success"] for r in rows])
+            if len(s) >= 3:
+                m = seeds.summary(s)
+                low, high = m["ci_low"], m["ci_high"]
+            else:  # too few seeds for a bootstrap: the pooled episodes' binomial interval
+                n = sum(r["episodes"] for r in rows)
+                low, high = wilson(float(np.mean(s)), n)
+            table[(name, j)] = {"mean": float(s.mean()), "low": low, "high": high, "seeds": len(s)}
+    return order, cols, table
+
+
+def to_markdown(state: dict[str, Any]) -> str:
+    rows, cols, table = cells(state)
+    lines = [
+        "# Transfer matrix: success of policies trained under a scenario (rows), deployed with every",
+        "robot under an error (columns)",
+        "",
+        f"{state['episodes']} episodes per robot and column, evaluation seed {state['seed']}. Cell: mean "
+        "success over seeds [95 % interval: bootstrap over seeds from 3 seeds, else Wilson over the "
+        "pooled episodes] (seeds).",
+        "",
+        "| trained under | " + " | ".join(label(c) for c in cols) + " |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    for name in rows:
+        cells_text = []
+        for j in range(len(cols)):
+            c = table[(name, j)]
+            cells_text.append(f"{c['mean']:.2f} [{c['low']:.2f}, {c['high']:.2f}] ({c['seeds']})")
+        lines.append(f"| {name} | " + " | ".join(cells_text) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(state: dict[str, Any], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, cols, table = cells(state)
+    grid = np.array([[table[(r, j)]["mean"] for j in range(len(cols))] for r in rows])
+    fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(cols), 1.2 + 0.45 * len(rows)))
+    image = ax.imshow(grid, vmin=0, vmax=1, cmap="viridis", aspect="auto")
+    for i in range(len(rows)):
+        for j in range(len(cols)):
+            ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                    color="white" if grid[i, j] < 0.6 else "black")  # fmt: skip
+    ax.set_xticks(range(len(cols)), [label(c) for c in cols], rotation=45, ha="right", fontsize=8)
+    ax.set_yticks(range(len(rows)), rows, fontsize=8)
+    ax.set(xlabel="deployed with every robot under", ylabel="trained under")
+    fig.colorbar(image, ax=ax, label="success (mean over seeds)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
+def _check_out(out: Path) -> None:
+    check_writable_dir(out, "--out")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if p.name not in OUTPUTS and not p.name.endswith(".tmp"))
+        if foreign:
+            raise RunError(
+                f"--out {out} holds files this tool did not write ({', '.join(foreign[:3])}); choose another"
+            )
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = cli.Parser(prog="sweeps.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
+    p.add_argument("--out", type=Path, required=True, help="where transfer.json, TRANSFER.md, transfer.png go")
+    p.add_argument("--kinds", default="IF,IV,OF,OV", help="comma list of perturbation kinds (default IF,IV,OF,OV)")
+    p.add_argument("--magnitudes", default="0.005,0.015", help="comma list in metres (default 0.005,0.015)")
+    p.add_argument(
+        "--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20, help="episodes per robot (default 20)"
+    )
+    p.add_argument(
+        "--seed", type=cli.bounded(0, validate.MAX_SEED), default=1000, help="evaluation seed (default 1000)"
+    )
+    args = p.parse_args(argv)
+    kinds = args.kinds.split(",")
+    for k in kinds:
+        if k not in pert.KINDS:
+            p.error(f"--kinds: unknown kind {k!r}; expected some of {', '.join(pert.KINDS)}")
+    try:
+        magnitudes = [cli.magnitude(m) for m in args.magnitudes.split(",")]
+    except (ValueError, argparse.ArgumentTypeError):
+        p.error(f"--magnitudes: expected a comma list of magnitudes in metres, got {args.magnitudes!r}")
+    if not args.results.is_dir():
+        p.error(f"{args.results} is not a directory")
+    try:
+        _check_out(args.out)
+        args.out.mkdir(parents=True, exist_ok=True)
+        state = run_transfer(args.results, args.out, columns(kinds, magnitudes), args.episodes, args.seed)
+    except RunError as e:
+        p.error(str(e))
+    write_atomic(args.out / "TRANSFER.md", to_markdown(state))
+    plot(state, args.out / "transfer.png")
+    print(f"wrote {args.out / 'TRANSFER.md'} and {args.out / 'transfer.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,78 @@
+"""sweeps.transfer: policies evaluated under other errors than they trained with (issue 12)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from kuka_mjx.study import transfer
+from tests.test_reliability import run_main
+
+
+@pytest.fixture(scope="module")
+def results(tiny_run, tmp_path_factory):
+    src, _ = tiny_run
+    root = tmp_path_factory.mktemp("transfer-results")
+    shutil.copytree(src, root / "IF2-s0")
+    return root
+
+
+def test_matrix_evaluates_each_run_under_each_column_and_resumes(results, tmp_path, monkeypatch):
+    out = tmp_path / "matrix"
+    argv = [str(results), "--out", str(out), "--kinds", "IF", "--magnitudes", "0.01", "--episodes", "1"]
+    code, stdout, err = run_main(transfer.main, argv)
+    assert code == 0, err
+    state = json.loads((out / "transfer.json").read_text())
+    (entry,) = state["runs"].values()
+    assert entry["training"] == "IF2"
+    clean, every = entry["rows"]
+    # 4 robots, 1 episode each: clean has nobody perturbed, "IF 10 mm" has everybody.
+    assert (clean["perturbed"]["episodes"], every["clean"]["episodes"]) == (0, 0)
+    assert every["under"] == {"scenario": "IF4", "magnitude": 0.01}
+    md = (out / "TRANSFER.md").read_text()
+    assert "| trained under | clean | IF 10 mm |" in md and "| IF2 |" in md
+    assert (out / "transfer.png").stat().st_size > 0
+    # A rerun evaluates nothing: every run is in transfer.json already.
+    monkeypatch.setattr(transfer, "evaluate_matrix", lambda *a, **k: pytest.fail("re-evaluated"))
+    assert run_main(transfer.main, argv)[0] == 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--kinds", "XX"], "unknown kind 'XX'"),
+        (["--magnitudes", "0.01,nan"], "--magnitudes"),
+        (["--episodes", "0"], "--episodes"),
+    ],
+)
+def test_bad_options_are_one_line_exit_2(results, tmp_path, extra, message):
+    code, _, err = run_main(transfer.main, [str(results), "--out", str(tmp_path / "m"), *extra])
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+
+
+def test_out_holding_a_users_file_is_refused_and_left_alone(results, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep\n")
+    code, _, err = run_main(transfer.main, [str(results), "--out", str(out)])
+    assert code == 2 and "notes.txt" in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def _state(successes_by_row: dict[str, list[float]], episodes: int = 600) -> dict:
+    runs = {}
+    for name, successes in successes_by_row.items():
+        for i, s in enumerate(successes):
+            runs[f"{name}-s{i}"] = {"training": name, "rows": [{"all": {"success": s, "episodes": episodes}}]}
+    return {"episodes": 20, "seed": 1000, "columns": [["clean", None]], "runs": runs}
+
+
+def test_cells_bootstrap_over_seeds_from_three_and_wilson_below():
+    rows, _, table = transfer.cells(_state({"OF5": [0.9, 0.7, 0.8, 1.0], "base": [1.0]}))
+    assert rows == ["base", "OF5"]  # base first
+    of5 = table[("OF5", 0)]
+    assert of5["mean"] == pytest.approx(0.85) and of5["low"] < 0.85 < of5["high"] and of5["seeds"] == 4
+    base = table[("base", 0)]  # one seed, 600/600 episodes: Wilson [0.994, 1]
+    assert base["high"] == pytest.approx(1.0) and 0.99 < base["low"] < 1.0
