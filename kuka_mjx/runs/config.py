@@ -115,6 +115,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast": {"total_steps": 2_000_000},
     # The default with the rate annealed linearly to zero over the run (README, "Learning").
     "anneal": {"anneal_learning_rate": True},
+    # Advantages normalised per robot (issue 12: a perturbed minority should not steer the policy).
+    "robot-advantages": {"advantage_normalization": "robot"},
     # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
     # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
     "legacy": {

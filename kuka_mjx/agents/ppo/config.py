@@ -30,6 +30,10 @@ class PPOConfig:
     # False: advantages computed once per update from the collecting networks, SGD on shuffled
     # transitions (losses.py). True: Brax's loss, GAE recomputed in every sequence minibatch.
     recompute_advantages: bool = False
+    # "batch": advantages normalised over each minibatch (Brax, CleanRL). "robot": over each
+    # robot's own unroll, so a perturbed minority's biased advantages do not steer the shared
+    # policy (issue 12; needs recompute_advantages False).
+    advantage_normalization: str = "batch"
     clipping_epsilon: float = 0.2
     entropy_cost: float = 0.0
     reward_scaling: float = 0.01  # rewards of +-1000 would swamp a (40, 20) value net

@@ -39,7 +39,13 @@ def with_advantages(
         lambda_=config.gae_lambda,
         discount=config.discounting,
     )
-    return data._replace(extras={**data.extras, "advantage": advantage.T, "value_target": value_target.T})
+    advantage = advantage.T
+    if config.advantage_normalization == "robot":
+        # Each row is one robot's unroll: a robot whose errors keep its returns below what the
+        # shared value net expects no longer pushes every robot away from what it did.
+        mean = advantage.mean(axis=1, keepdims=True)
+        advantage = (advantage - mean) / (advantage.std(axis=1, keepdims=True) + 1e-8)
+    return data._replace(extras={**data.extras, "advantage": advantage, "value_target": value_target.T})
 
 
 def ppo_loss(
@@ -50,7 +56,8 @@ def ppo_loss(
     logits = networks.policy_network.apply(normalizer, params.policy, data.observation)
     value = networks.value_network.apply(normalizer, params.value, data.observation)
     advantage = data.extras["advantage"]
-    advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+    if config.advantage_normalization == "batch":  # "robot": normalised per robot already
+        advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
     log_prob = dist.log_prob(logits, data.extras["policy_extras"]["raw_action"])
     ratio = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
     clipped = jnp.clip(ratio, 1 - config.clipping_epsilon, 1 + config.clipping_epsilon)

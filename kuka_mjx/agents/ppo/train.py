@@ -61,6 +61,11 @@ class PPO:
         """`total_env_steps`: the run's budget, over which `anneal_learning_rate` decays the rate."""
         if config.anneal_learning_rate and total_env_steps < 1:
             raise ValueError("anneal_learning_rate needs the run's total_env_steps")
+        if config.advantage_normalization not in ("batch", "robot"):
+            got = config.advantage_normalization
+            raise ValueError(f"advantage_normalization must be 'batch' or 'robot', got {got!r}")
+        if config.advantage_normalization == "robot" and config.recompute_advantages:
+            raise ValueError("advantage_normalization='robot' needs recompute_advantages=False")
         self.config = config
         self.total_env_steps = total_env_steps
         self.env = env
