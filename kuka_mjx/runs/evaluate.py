@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import sys
@@ -36,7 +37,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.envs.reach import OBS_SIZE
 from kuka_mjx.runs import GROUPS, RunError
-from kuka_mjx.runs.config import make_algo
+from kuka_mjx.runs.config import TrainConfig, make_algo
 from kuka_mjx.runs.rundir import check_writable_file, write_atomic
 
 
@@ -66,6 +67,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--json", type=Path, help="also write the results to this new file")
     p.add_argument("--force", action="store_true", help="let --json replace an existing file")
     return p.parse_args(argv)
+
+
+@functools.lru_cache(maxsize=4)
+def _evaluator(static: TrainConfig) -> tuple[Any, Callable]:
+    """The algorithm of `static` (a static key, episodes included) and its jitted evaluation:
+    traced and compiled once per process, not once per call (transfer, tests, the fuzz)."""
+    algo = make_algo(static)
+    return algo, jax.jit(algo.evaluate)
 
 
 def evaluate_runs(
@@ -104,8 +113,7 @@ def evaluate_matrix(
             targets.append(None if column is None else pert.scenario(column[0], configs[0].robots, column[1]))
         except ValueError as e:
             raise RunError(f"--under: {e}") from e
-    algo = make_algo(dataclasses.replace(configs[0], eval_episodes=episodes))
-    evaluate = jax.jit(algo.evaluate)
+    algo, evaluate = _evaluator(statics.pop())
     results = []
     for run_dir, config in zip(run_dirs, configs):
         ts = run_io.restore_latest(run_dir, algo, config)
