@@ -1,4 +1,7 @@
-"""sweeps/: a tiny batched sweep equals the same runs one by one; resume; bad input; report and claims; Ray."""
+"""sweeps/: a tiny batched sweep equals the same runs one by one; resume; bad input; its report; Ray.
+
+The report's statistics and claims on synthetic runs: tests/test_report_stats.py.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +9,12 @@ import contextlib
 import csv
 import dataclasses
 import io
-import json
 import math
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from kuka_mjx import runs as run_io
@@ -301,157 +302,14 @@ def test_report_renders_from_the_tiny_sweep(tiny_sweep, tmp_path):
     src, _ = tiny_sweep
     out = tmp_path / "results"
     shutil.copytree(src, out)
-    assert report.main([str(out)]) == 0
+    assert report.main([str(out), "--reps", "200"]) == 0
     text = (out / "REPORT.md").read_text()
     assert text.index("## Verdict rule") < text.index("## Claims") < text.index("## Per-scenario results")
-    assert "| base | 2 |" in text and "| OF2 | 2 |" in text
+    assert "| base | 2 | training |" in text and "| OF2 | 2 | training |" in text
     assert "Seeds per scenario: 2 (0, 1)" in text and "3,200 env steps reached" in text
+    assert "fewer than the 5 any rule needs" in text  # two seeds decide nothing
     for png in ("fig2_score", "fig2_success", "fig3_score", "fig3_success", "other_score", "other_success"):
         assert (out / f"{png}.png").stat().st_size > 1000 and f"({png}.png)" in text
     # a results directory with a report in it is still a sweep directory
     code, stdout, _ = cli([*SWEEP, "--out", str(out)])
     assert code == 0 and "nothing to train" in stdout
-
-
-EVALS = 10
-
-
-def write_run(root: Path, scenario: str, seed: int, success, score=None, complete: bool = True) -> None:
-    """A synthetic run directory: config.json, metrics.csv (EVALS evaluations), final.json."""
-    config = TrainConfig(scenario=scenario, seed=seed, total_steps=1_000_000, eval_every=100_000)
-    run = root / f"{scenario}-s{seed}"
-    run.mkdir(parents=True)
-    (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
-    success = np.asarray(success, float)
-    score = np.asarray(score if score is not None else 2000 * success - 1000, float)
-    n_pert = int(config.make_scenario().perturbed_mask.sum())
-    rows = []
-    for i in range(len(success)):
-        row = dict.fromkeys(run_io.METRIC_FIELDS, 0.0)
-        row.update(env_steps=(i + 1) * 100_000, updates=i + 1)
-        for g in run_io.GROUPS:
-            nan = g == "perturbed" and n_pert == 0
-            row[f"{g}_score"] = math.nan if nan else score[i]
-            row[f"{g}_success"] = math.nan if nan else success[i]
-            row[f"{g}_score_std"] = math.nan if nan else 10.0
-        rows.append(row)
-    with open(run / "metrics.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=run_io.METRIC_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    if complete:
-        (run / "final.json").write_text(json.dumps(rows[-1]))
-
-
-RAMP = np.minimum(1.0, np.arange(1, EVALS + 1) / 4)  # converges: 1.0 from the 4th evaluation
-SLOW = np.minimum(1.0, np.arange(1, EVALS + 1) / 7)  # converges later: less success over training
-FAIL = np.full(EVALS, 0.3)
-WORSE_FAIL = np.full(EVALS, 0.1)
-NOISY_SCORE = 2000 * RAMP - 1000 + np.tile([-150.0, 150.0], EVALS // 2)  # converges, but oscillates
-
-
-def paper_like(root: Path, seeds=(0, 1)) -> None:
-    """Every scenario behaving as the paper says."""
-    curves = {"base": (RAMP, None), "IV5": (RAMP, None), "IF15-large": (RAMP, None)}
-    curves |= {f"IF{n}": (RAMP, None) for n in (5, 15, 25)}
-    curves |= {f"IV{n}": (RAMP, NOISY_SCORE) for n in (15, 25)}
-    curves |= {f"OF{n}": (SLOW, None) for n in (5, 15, 25)}
-    curves |= {f"OV{n}": (SLOW, None) for n in (5, 15, 25)}
-    curves |= {"OF15-large": (FAIL, None), "IF25-multi": (FAIL, None), "OF25-multi": (WORSE_FAIL, None)}
-    for s, (success, score) in curves.items():
-        for k in seeds:
-            write_run(root, s, k, success, score)
-
-
-def verdicts(root: Path) -> dict[str, str]:
-    return {c.id: c.verdict for c in report.evaluate_claims(report.summarize(report.load_runs(root)))}
-
-
-def test_claims_reproduced_on_paper_like_results(tmp_path):
-    paper_like(tmp_path)
-    assert verdicts(tmp_path) == dict.fromkeys(("C1", "C2", "C3", "C4", "C5", "C6", "C7"), report.REPRODUCED)
-    assert report.main([str(tmp_path)]) == 0
-    text = (tmp_path / "REPORT.md").read_text()
-    assert text.index("fixed before looking at the numbers") < text.index("| C1 |") < text.index("| base | 2 |")
-    assert "Summary: 7 reproduced, 0 partly, 0 not reproduced, 0 not tested." in text
-    assert "Seeds per scenario: 2 (0, 1)" in text and "1.00M asked" in text
-
-
-def test_claims_on_known_inputs(tmp_path):
-    # only the large-magnitude pair: IF15-large converges, OF15-large does not
-    write_run(tmp_path / "c5", "IF15-large", 0, RAMP)
-    write_run(tmp_path / "c5", "OF15-large", 0, FAIL)
-    v = verdicts(tmp_path / "c5")
-    assert v["C5"] == report.REPRODUCED
-    assert v["C7"] == report.PARTLY  # its one tested pair holds, seven pairs were not run
-    assert all(v[c] == report.NOT_TESTED for c in ("C1", "C2", "C3", "C4", "C6"))
-    # everything converges alike: perturbations change nothing
-    alike = tmp_path / "alike"
-    for s in report.FIG2 + report.FIG3:
-        write_run(alike, s, 0, RAMP)
-    v = verdicts(alike)
-    assert v["C1"] == v["C2"] == v["C4"] == report.REPRODUCED
-    assert v["C5"] == report.PARTLY  # half of it: IF15-large converges, but so does OF15-large
-    assert v["C3"] == v["C6"] == v["C7"] == report.NOT_REPRODUCED
-    # 2 of 3 seeds converge; an incomplete run is left out
-    for k, curve in enumerate((RAMP, RAMP, FAIL)):
-        write_run(tmp_path / "seeds", "base", k, curve)
-    write_run(tmp_path / "seeds", "base", 3, FAIL, complete=False)
-    sums = report.summarize(report.load_runs(tmp_path / "seeds"))
-    assert sums["base"].seeds == [0, 1, 2]
-    assert verdicts(tmp_path / "seeds")["C1"] == report.PARTLY
-
-
-def test_summary_numbers_on_a_known_curve(tmp_path):
-    unstable = np.array([0.0, 0.5, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.6, 1.0])
-    write_run(tmp_path, "base", 0, unstable)
-    s = report.summarize(report.load_runs(tmp_path))["base"]
-    assert s.steps_to_90 == [300_000]  # the third evaluation
-    assert s.final_success[0] == 1.0
-    assert s.last_success_std[0] == pytest.approx(0.2)  # std of the last 2 of 10 evaluations: [0.6, 1.0]
-    assert not s.converged[0]  # final success is fine, but the end of training is not stable
-
-
-def test_report_cli_bad_input(tmp_path):
-    with pytest.raises(SystemExit) as e:
-        report.main([str(tmp_path / "missing")])
-    assert e.value.code == 2
-    with pytest.raises(SystemExit) as e:
-        report.main([str(tmp_path)])  # exists, but no complete run
-    assert e.value.code == 2
-
-
-def _evaluation(run: str, steps: int, success: dict[str, float]) -> dict:
-    """A row as kuka_mjx.evaluate --json writes it (20 episodes per robot, 30 robots)."""
-    row = {"run": f"results/{run}", "env_steps": steps, "episodes_per_robot": 20}
-    for g, p in success.items():
-        n = 600 if g == "all" else 300
-        row[g] = {"episodes": n, "success": p, "success_se": math.sqrt(p * (1 - p) / n), "score": 0.0, "length": 1.0}
-    return row
-
-
-def test_report_adds_re_evaluations_of_final_policies(tmp_path):
-    for k in (0, 1):
-        write_run(tmp_path, "base", k, RAMP)
-        write_run(tmp_path, "IF15", k, FAIL)
-    final = EVALS * 100_000
-    rows = [
-        _evaluation("base-s0", final, {"all": 0.95, "clean": 0.95, "perturbed": math.nan}),
-        _evaluation("base-s1", final, {"all": 0.85, "clean": 0.85, "perturbed": math.nan}),
-        _evaluation("IF15-s0", final, {"all": 0.5, "clean": 0.6, "perturbed": 0.4}),
-        _evaluation("IF15-s1", final - 100_000, {"all": 0.9, "clean": 0.9, "perturbed": 0.9}),  # stale
-    ]
-    (tmp_path / report.EVALUATIONS).write_text(json.dumps(rows))
-    before = verdicts(tmp_path)
-    assert report.main([str(tmp_path)]) == 0
-    text = (tmp_path / "REPORT.md").read_text()
-    section = text[text.index("## Final policies re-evaluated") : text.index("## Figures")]
-    assert "20 fresh episodes per robot" in section and "±0.020" in section  # sqrt(.5 * .5 / 600)
-    assert "| base | 2 | 0.90 ± 0.05 | 0.90 ± 0.05 | — | 0.95, 0.85 |" in section
-    assert "| IF15 | 1 | 0.50 ± 0.00 | 0.60 ± 0.00 | 0.40 ± 0.00 | 0.50 |" in section
-    assert "Not re-evaluated at their final step: IF15-s1." in section
-    assert verdicts(tmp_path) == before  # the verdicts read only the training evaluations
-    (tmp_path / report.EVALUATIONS).write_text("{not json")
-    with pytest.raises(SystemExit) as e:
-        report.main([str(tmp_path)])
-    assert e.value.code == 2

@@ -1,0 +1,250 @@
+"""The statistics of the study report: intervals over seeds, comparisons, one run's success rate.
+
+- `estimates`: each scenario's mean and interquartile mean (IQM) over its seeds, with percentile
+  bootstrap intervals from rliable (its stratified bootstrap: each scenario's seeds resampled on
+  their own). `curve_bands` does the same at every evaluation of a learning curve, and
+  `profiles` gives rliable's performance profiles (fraction of runs above tau) with intervals.
+- `compare`: the difference of two scenarios' means (or of two pools of scenarios, each
+  scenario weighted equally) with a percentile bootstrap interval from scipy.stats.bootstrap,
+  A's and B's seeds resampled independently, stratified by scenario.
+- `wilson`: the Wilson interval of one run's success rate over its episodes (scipy), which,
+  unlike p +- 1.96 sqrt(p (1 - p) / n), does not shrink to a point at p = 0 or 1.
+
+Every bootstrap interval is *expanded* for small samples (Hesterberg 2015, "What teachers should
+know about the bootstrap", sec. 5.2): it is read at the level 1 - 2 Phi(-sqrt(n / (n - 1))
+t(1 - alpha / 2, n - 1)) of the bootstrap distribution instead of 1 - alpha (98.3 % at ten
+seeds for a 95 % interval). The plain percentile interval is too narrow at ten seeds: on null
+data shaped like final success rates, 8-11 % of two-scenario comparisons excluded 0 instead of
+5 %; expanded, 3.5-6 % (tests/test_report_stats.py measures the rule the report uses). With
+fewer than MIN_SEEDS seeds no interval decides anything: at three seeds a plain bootstrap
+comparison false-alarms 10-27 % of the time, and even an exact permutation test cannot reach
+5 % (its smallest two-sided p-value with 3 + 3 seeds is 0.1).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Hashable, Mapping, Sequence
+from typing import TypeVar
+
+import numpy as np
+from scipy import stats
+
+CONFIDENCE = 0.95
+MIN_SEEDS = 5  # fewer seeds in a scenario: its intervals are shown but decide nothing
+REPS = 5000  # bootstrap resamples
+TRIM = 0.25  # the IQM: the mean of the middle 50 % (rliable's aggregate_iqm is trim_mean(x, 0.25))
+
+K = TypeVar("K", bound=Hashable)
+
+
+def expanded_level(n: int, confidence: float = CONFIDENCE) -> float:
+    """The level at which to read a bootstrap distribution of n seeds for a `confidence` interval."""
+    if n < 2:
+        return confidence
+    z = math.sqrt(n / (n - 1)) * stats.t.ppf(1 - (1 - confidence) / 2, n - 1)
+    return min(float(1 - 2 * stats.norm.sf(z)), 1 - 1e-6)  # 1.0 in floats at n = 2: the bootstrap's range
+
+
+@dataclasses.dataclass(frozen=True)
+class Estimate:
+    """A point estimate over n seeds and its interval (nan when it has none)."""
+
+    value: float
+    low: float
+    high: float
+    n: int
+
+    @property
+    def decides(self) -> bool:
+        return self.n >= MIN_SEEDS and math.isfinite(self.low) and math.isfinite(self.high)
+
+    def text(self, fmt: str = ".2f") -> str:
+        if not math.isfinite(self.value):
+            return "—"
+        if not (math.isfinite(self.low) and math.isfinite(self.high)):
+            return f"{self.value:{fmt}}"
+        return f"{self.value:{fmt}} [{self.low:{fmt}}, {self.high:{fmt}}]"
+
+
+NAN = Estimate(math.nan, math.nan, math.nan, 0)
+
+
+def _seeded(seed: int):
+    """rliable draws its resamples from numpy's global generator: seed it, then put it back."""
+
+    class _Ctx:
+        def __enter__(self):
+            self.state = np.random.get_state()
+            np.random.seed(seed)
+
+        def __exit__(self, *exc):
+            np.random.set_state(self.state)
+
+    return _Ctx()
+
+
+def _column_estimates(matrix: np.ndarray, func, reps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """func's values on matrix (seeds x columns) and their intervals, columns resampled apart."""
+    from rliable import library as rly
+
+    n = matrix.shape[0]
+    with _seeded(seed):
+        point, interval = rly.get_interval_estimates(
+            {"x": matrix}, func, reps=reps, confidence_interval_size=expanded_level(n)
+        )
+    return np.asarray(point["x"]), np.asarray(interval["x"])
+
+
+def _by_length(samples: Mapping[K, np.ndarray]) -> dict[int, list[K]]:
+    out: dict[int, list[K]] = {}
+    for key, x in samples.items():
+        out.setdefault(len(x), []).append(key)
+    return out
+
+
+def estimates(samples: Mapping[K, np.ndarray], reps: int = REPS, seed: int = 0) -> dict[K, dict[str, Estimate]]:
+    """{key: {"mean": ..., "iqm": ...}} for each sample (one value per seed; nan values dropped).
+
+    Samples of the same size are bootstrapped in one rliable call, one column each.
+    """
+    clean = {k: np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for k, x in samples.items()}
+    out: dict[K, dict[str, Estimate]] = {}
+    for n, keys in _by_length(clean).items():
+        if n == 0:
+            out |= {k: {"mean": NAN, "iqm": NAN} for k in keys}
+            continue
+        m = np.stack([clean[k] for k in keys], axis=1)
+        if n == 1:
+            out |= {k: {s: Estimate(float(m[0, i]), math.nan, math.nan, 1) for s in ("mean", "iqm")}
+                    for i, k in enumerate(keys)}  # fmt: skip
+            continue
+        cols = len(keys)
+
+        def func(s: np.ndarray) -> np.ndarray:
+            return np.concatenate([s.mean(0), stats.trim_mean(s, TRIM, axis=0)])
+
+        point, interval = _column_estimates(m, func, reps, seed)
+        for i, k in enumerate(keys):
+            out[k] = {
+                name: Estimate(float(point[j * cols + i]), *map(float, interval[:, j * cols + i]), n)
+                for j, name in enumerate(("mean", "iqm"))
+            }
+    return out
+
+
+def curve_bands(
+    curves: Mapping[K, np.ndarray], reps: int = REPS, seed: int = 0
+) -> dict[K, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """{key: (mean, low, high)} at each evaluation of curves[key] (seeds x evaluations).
+
+    Curves with the same number of seeds are bootstrapped in one rliable call (every
+    evaluation a column, resampled on its own); a curve with a nan, or of one seed, gets no band.
+    """
+    out: dict[K, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    arrays = {k: np.asarray(v, float) for k, v in curves.items()}
+    by_seeds: dict[int, list[K]] = {}
+    for key, ys in arrays.items():
+        if ys.ndim != 2 or len(ys) < 2 or not np.isfinite(ys).all():
+            mean = ys.mean(0) if ys.ndim == 2 and len(ys) else np.array([])
+            out[key] = (mean, mean, mean)
+        else:
+            by_seeds.setdefault(len(ys), []).append(key)
+    for keys in by_seeds.values():
+        m = np.concatenate([arrays[k] for k in keys], axis=1)
+        point, interval = _column_estimates(m, lambda s: s.mean(0), reps, seed)
+        i = 0
+        for k in keys:
+            j = i + arrays[k].shape[1]
+            out[k] = (point[i:j], interval[0, i:j], interval[1, i:j])
+            i = j
+    return out
+
+
+def profiles(
+    samples: Mapping[K, np.ndarray], taus: np.ndarray, reps: int = REPS, seed: int = 0
+) -> dict[K, tuple[np.ndarray, np.ndarray]]:
+    """rliable's performance profile of each sample: (fraction of seeds > tau, its interval (2, taus))."""
+    clean = {k: np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for k, x in samples.items()}
+    out = {}
+    for n, keys in _by_length(clean).items():
+        if n == 0:
+            continue
+        m = np.stack([clean[k] for k in keys], axis=1)
+
+        def func(s: np.ndarray) -> np.ndarray:
+            return (s[:, :, None] > taus).mean(0).ravel()
+
+        if n == 1:
+            point, interval = func(m), np.stack([func(m)] * 2)
+        else:
+            point, interval = _column_estimates(m, func, reps, seed)
+        t = len(taus)
+        for i, k in enumerate(keys):
+            out[k] = (point[i * t : (i + 1) * t], interval[:, i * t : (i + 1) * t])
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Difference:
+    """mean(A) - mean(B) with its interval; `n` is the fewest seeds of any scenario it read."""
+
+    value: float
+    low: float
+    high: float
+    n: int
+
+    @property
+    def decides(self) -> bool:
+        return self.n >= MIN_SEEDS and math.isfinite(self.low)
+
+    @property
+    def sign(self) -> int:
+        """+1: A > B, -1: A < B (the interval excludes 0 and there are enough seeds), 0: neither."""
+        if not self.decides:
+            return 0
+        return 1 if self.low > 0 else -1 if self.high < 0 else 0
+
+    def text(self, fmt: str = "+.3f") -> str:
+        if not math.isfinite(self.low):
+            return f"{self.value:{fmt}}"
+        return f"{self.value:{fmt}} [{self.low:{fmt}}, {self.high:{fmt}}]"
+
+
+def compare(a: Sequence[np.ndarray], b: Sequence[np.ndarray], reps: int = REPS, seed: int = 0) -> Difference:
+    """Pooled mean of A's scenarios minus B's (each scenario's mean weighted equally).
+
+    `a` and `b` hold one array of per-seed values per scenario (nan values dropped). The
+    interval resamples every scenario's seeds independently (a stratified two-sample bootstrap)
+    and is read at the expanded level of the smaller pool's seed count.
+    """
+    a = [np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for x in a]
+    b = [np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for x in b]
+    if not a or not b or min(len(x) for x in (*a, *b)) == 0:
+        return Difference(math.nan, math.nan, math.nan, 0)
+    k = len(a)
+    value = float(np.mean([x.mean() for x in a]) - np.mean([x.mean() for x in b]))
+    fewest = min(len(x) for x in (*a, *b))
+    if fewest < 2:
+        return Difference(value, math.nan, math.nan, fewest)
+
+    def stat(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
+        return np.mean([x.mean(axis) for x in xs[:k]], axis=0) - np.mean([x.mean(axis) for x in xs[k:]], axis=0)
+
+    n = min(sum(len(x) for x in a), sum(len(x) for x in b))
+    res = stats.bootstrap(
+        (*a, *b), stat, n_resamples=reps, vectorized=True, method="percentile",
+        confidence_level=expanded_level(n), random_state=np.random.default_rng(seed),
+    )  # fmt: skip
+    low, high = res.confidence_interval
+    return Difference(value, float(low), float(high), fewest)
+
+
+def wilson(success: float, episodes: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson interval of a success rate measured on `episodes` episodes (nan without episodes)."""
+    if not episodes or not math.isfinite(success):
+        return math.nan, math.nan
+    k = min(episodes, max(0, round(success * episodes)))
+    ci = stats.binomtest(k, episodes).proportion_ci(confidence_level=confidence, method="wilson")
+    return float(ci.low), float(ci.high)

@@ -1,0 +1,318 @@
+"""The study report's statistics and claims on synthetic runs with known effects (no training).
+
+Synthetic run directories (config.json, metrics.csv, final.json) of 10 seeds per scenario are
+written with planted effects: the claims table must find a large planted effect, must not find
+a planted null, must decide nothing at 3 seeds, and its comparison rule must false-alarm near
+the nominal 5 % on many synthetic null seed sets.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.study import report, stats
+
+EVALS = 10
+REPS = 500  # bootstrap resamples in the report tests (the report's default is stats.REPS)
+
+
+def write_run(root, scenario, seed, success, score=None, complete=True, magnitudes=None) -> None:
+    """A synthetic run directory: config.json, metrics.csv (one row per value of `success`), final.json."""
+    config = TrainConfig(scenario=scenario, seed=seed, total_steps=1_000_000, eval_every=100_000)
+    run = root / f"{scenario}-s{seed}"
+    run.mkdir(parents=True)
+    data = run_io.config_to_json(config)
+    if magnitudes is not None:  # the field another change adds to TrainConfig
+        data["config"]["magnitudes"] = magnitudes
+    (run / "config.json").write_text(json.dumps(data))
+    success = np.asarray(success, float)
+    score = np.asarray(score if score is not None else 2000 * success - 1000, float)
+    n_pert = int(config.make_scenario().perturbed_mask.sum())
+    rows = []
+    for i in range(len(success)):
+        row = dict.fromkeys(run_io.METRIC_FIELDS, 0.0)
+        row.update(env_steps=(i + 1) * 100_000, updates=i + 1)
+        for g in run_io.GROUPS:
+            nan = g == "perturbed" and n_pert == 0
+            row[f"{g}_score"] = math.nan if nan else score[i]
+            row[f"{g}_success"] = math.nan if nan else success[i]
+            row[f"{g}_score_std"] = math.nan if nan else 10.0
+        rows.append(row)
+    with open(run / "metrics.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=run_io.METRIC_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    if complete:
+        (run / "final.json").write_text(json.dumps(rows[-1]))
+
+
+def curve(final: float, wobble: float = 0.0, start: float = 0.1) -> np.ndarray:
+    """Success from `start` rising to `final` by the 6th evaluation, then +-wobble on alternate evaluations."""
+    x = np.minimum(1.0, np.arange(1, EVALS + 1) / 6)
+    y = start + (final - start) * x
+    y[6:] += wobble * np.tile([-1.0, 1.0], 2)
+    return np.clip(y, 0.0, 1.0)
+
+
+# Each scenario's planted final level (mean over seeds), its spread over seeds, and its wobble
+# (instability) over the last evaluations: every claim of the paper true, with large effects.
+PAPER_LIKE = {
+    "base": (0.96, 0.02, 0.0),
+    **{f"IF{n}": (0.96, 0.02, 0.0) for n in (5, 15, 25)},
+    "IV5": (0.96, 0.02, 0.0),
+    "IV15": (0.93, 0.02, 0.08),
+    "IV25": (0.93, 0.02, 0.08),
+    **{f"OF{n}": (0.88, 0.02, 0.0) for n in (5, 15, 25)},
+    **{f"OV{n}": (0.70, 0.05, 0.08) for n in (5, 15, 25)},
+    "IF15-large": (0.95, 0.02, 0.0),
+    "OF15-large": (0.50, 0.05, 0.0),
+    "IF25-multi": (0.55, 0.05, 0.0),
+    "OF25-multi": (0.40, 0.05, 0.0),
+}
+
+
+def write_study(root, levels, seeds=range(10), rng_seed=0) -> None:
+    rng = np.random.default_rng(rng_seed)
+    for scenario, (level, spread, wobble) in levels.items():
+        for k in seeds:
+            final = float(np.clip(rng.normal(level, spread), 0.0, 1.0 - wobble))
+            write_run(root, scenario, k, curve(final, wobble, start=rng.uniform(0.0, 0.3)))
+
+
+def study(root) -> report.Study:
+    runs = report.load_runs(root)
+    return report.Study.of(report.summarize(runs, report.load_evaluations(root, runs)), reps=REPS)
+
+
+def verdicts(root) -> dict[str, str]:
+    return {c.id: c.verdict for c in report.evaluate_claims(study(root))}
+
+
+@pytest.fixture(scope="module")
+def paper_like(tmp_path_factory):
+    root = tmp_path_factory.mktemp("paper_like")
+    write_study(root, PAPER_LIKE)
+    return root
+
+
+# -- the statistics -------------------------------------------------------------------------
+
+
+def null_seeds(rng: np.random.Generator, n: int) -> np.ndarray:
+    """Final success rates of n seeds as they come out of the study: most near 1, some far lower."""
+    good = rng.random(n) < 0.7
+    return np.where(good, rng.uniform(0.9, 1.0, n), rng.uniform(0.2, 0.8, n))
+
+
+def test_comparison_false_positive_rate_is_near_5_percent():
+    """200 synthetic null pairs of 10 seeds each (both scenarios drawn from one distribution):
+    the rule "A differs from B when the 95 % interval of A - B excludes 0" fired on 12 of 200
+    (6.0 %) one scenario vs one, and on 7 of 200 (3.5 %) for pools of 3 scenarios vs 3
+    (numpy 2.4.6, scipy 1.17.1). The plain, unexpanded percentile interval fires on 8-11 % of
+    such sets (stats.py)."""
+    rng = np.random.default_rng(2026)
+    single = [stats.compare([null_seeds(rng, 10)], [null_seeds(rng, 10)], seed=i).sign for i in range(200)]
+    pooled = [
+        stats.compare([null_seeds(rng, 10) for _ in range(3)], [null_seeds(rng, 10) for _ in range(3)], seed=i).sign
+        for i in range(200)
+    ]
+    rate, pooled_rate = np.mean(np.abs(single)), np.mean(np.abs(pooled))
+    # within the binomial range of a 5 % rule on 200 sets (2-8 %), the plain interval's 8-11 % outside it
+    assert 0.02 <= rate <= 0.08 and 0.02 <= pooled_rate <= 0.08, (rate, pooled_rate)
+
+
+def test_comparison_finds_a_large_effect_and_decides_nothing_at_three_seeds():
+    """A planted drop of 0.4 in every seed's success: found in 49 of 50 sets of 10 seeds vs 10 (a drop
+    of 0.3, a bit more than the seeds' own std of 0.27 here, in 74 %)."""
+    rng = np.random.default_rng(7)
+    detected = [stats.compare([null_seeds(rng, 10) - 0.4], [null_seeds(rng, 10)], seed=i).sign for i in range(50)]
+    assert np.mean(np.array(detected) == -1) >= 0.9
+    huge = stats.compare([np.zeros(3)], [np.ones(3)])
+    assert huge.value == -1.0 and huge.sign == 0 and not huge.decides  # 3 seeds: no verdict, however large
+
+
+def test_interval_of_one_mean_is_too_narrow_for_skewed_seeds_so_convergence_counts_seeds(tmp_path):
+    """200 synthetic sets of 10 skewed seeds in one rliable call: the mean's 95 % interval lay wholly
+    above the true mean on 16 of 200 (8 %; 8.5 % of 2000 sets), not 2.5 %. So "S converges" counts
+    converging seeds instead, with a Wilson interval; its chance to say "converges" when only half
+    of the seeds converge is computed exactly below: 1.1 % at 10 seeds, 3.1 % at 5."""
+    rng = np.random.default_rng(11)
+    true_mean = 0.7 * 0.95 + 0.3 * 0.5
+    est = stats.estimates({i: null_seeds(rng, 10) for i in range(200)}, reps=2000)
+    above = sum(e["mean"].low > true_mean for e in est.values())
+    assert 0.05 <= above / 200 <= 0.13
+    assert all(e["mean"].n == 10 and e["iqm"].low <= e["iqm"].value <= e["iqm"].high for e in est.values())
+    from scipy import stats as sps
+
+    for n, size in ((10, 11 / 1024), (5, 1 / 32)):
+        holds = [k for k in range(n + 1) if stats.wilson(k / n, n)[0] > report.CONVERGE_FRACTION]
+        assert sps.binom.sf(min(holds) - 1, n, 0.5) == pytest.approx(size)
+
+
+def test_wilson_interval_is_not_a_point_at_0_or_1():
+    low, high = stats.wilson(1.0, 600)
+    assert high == pytest.approx(1.0) and 0.99 < low < 1.0  # sqrt(p (1 - p) / n) would give [1, 1]
+    z = 1.959963984540054
+    p, n = 0.25, 60  # the closed form
+    centre, half = (
+        (p + z * z / (2 * n)) / (1 + z * z / n),
+        z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)),
+    )
+    assert stats.wilson(p, n) == pytest.approx((centre - half, centre + half))
+    assert all(math.isnan(x) for x in stats.wilson(math.nan, 0))
+
+
+def test_expanded_level():
+    assert stats.expanded_level(10) == pytest.approx(0.9829, abs=1e-4)
+    assert 0.95 < stats.expanded_level(1000) < 0.951
+
+
+# -- the claims -----------------------------------------------------------------------------
+
+
+def test_claims_reproduced_on_paper_like_results(paper_like):
+    assert verdicts(paper_like) == {f"C{i}": report.REPRODUCED for i in range(1, 12)}
+
+
+def test_planted_null_is_not_detected(tmp_path):
+    # every scenario learns alike: same distribution of finals, same stability
+    write_study(tmp_path, {s: (0.95, 0.02, 0.0) for s in PAPER_LIKE}, rng_seed=3)
+    claims = {c.id: c for c in report.evaluate_claims(study(tmp_path))}
+    v = {k: c.verdict for k, c in claims.items()}
+    assert v["C1"] == v["C2"] == v["C4"] == report.REPRODUCED  # they all converge
+    assert v["C5"] == report.PARTLY  # IF15-large converges, but so does OF15-large
+    assert v["C6"] == report.NOT_REPRODUCED  # the multi scenarios converge
+    for claim in ("C7", "C10"):  # "hurts more": no difference detected, in every part
+        assert {p.outcome for p in claims[claim].parts} == {report.UNDECIDED}, claim
+    assert all(report.NO_DIFFERENCE + " (10 vs 10 seeds)" in p.evidence for p in claims["C7"].parts[1:])
+    assert report.NO_DIFFERENCE + " (80 vs 80 seeds)" in claims["C7"].parts[0].evidence  # the pooled part
+    assert v["C3"] in (report.UNDECIDED, report.NOT_REPRODUCED) and v["C8"] != report.REPRODUCED
+
+
+def test_three_seeds_decide_nothing(tmp_path):
+    write_study(tmp_path, PAPER_LIKE, seeds=range(3))
+    assert set(verdicts(tmp_path).values()) == {report.UNDECIDED}
+    assert all("seeds < 5" in p.evidence for c in report.evaluate_claims(study(tmp_path)) for p in c.parts)
+
+
+def test_a_perturbation_that_fails_where_base_fails_too_is_not_blamed(tmp_path):
+    write_study(tmp_path, {"base": (0.5, 0.05, 0.0), "IF5": (0.5, 0.05, 0.0), "IF25-multi": (0.5, 0.05, 0.0)})
+    s = study(tmp_path)
+    assert report._converges(s, "base").outcome == report.CONTRADICTED
+    part = report._converges(s, "IF5")
+    assert part.outcome == report.UNDECIDED and "neither does base" in part.evidence
+    assert report._converges(s, "IF25-multi", negate=True).outcome == report.UNDECIDED
+    assert verdicts(tmp_path)["C1"] == report.NOT_REPRODUCED
+
+
+def test_missing_scenarios_and_curves_are_not_tested(tmp_path):
+    write_study(tmp_path, {"IF15-large": (0.95, 0.02, 0.0), "OF15-large": (0.4, 0.05, 0.0)})
+    v = verdicts(tmp_path)
+    assert v["C5"] == report.REPRODUCED
+    assert v["C7"] == report.PARTLY  # its pooled part and one pair hold; seven pairs were not run
+    assert all(v[c] == report.NOT_TESTED for c in ("C1", "C2", "C3", "C4", "C6", "C8", "C9", "C10", "C11"))
+
+
+def test_summary_numbers_on_a_known_curve(tmp_path):
+    unstable = np.array([0.0, 0.5, 0.9, 1.0, 1.0, 1.0, 1.0, 1.0, 0.6, 1.0])
+    write_run(tmp_path, "base", 0, unstable)
+    s = report.summarize(report.load_runs(tmp_path))["base"]
+    assert s.steps_to_90 == [300_000]  # the third evaluation
+    assert s.success()[0] == 1.0 and s.source == "training" and s.finals[0].episodes["all"] == 60
+    assert s.instability[0] == pytest.approx(0.2)  # std of the last 2 of 10 evaluations: [0.6, 1.0]
+    assert s.start[0] == pytest.approx(0.25)  # mean of the first 2: [0.0, 0.5]
+    assert bool(s.converged[0])
+
+
+# -- the report -----------------------------------------------------------------------------
+
+
+def test_report_renders_rule_claims_and_tables(paper_like):
+    text = report.render(paper_like, REPS, figures=False)
+    order = ["Fixed before the numbers", "| C1 |", "| C11 |", "### Final success", "### Against base",
+             "### Learning curves", "## Every run", "## Figures"]  # fmt: skip
+    assert [text.index(x) for x in order] == sorted(text.index(x) for x in order)
+    assert "Summary: 11 reproduced, 0 partly, 0 not reproduced, 0 undecided, 0 not tested." in text
+    assert "Magnitude set: **paper**" in text and "Final success from: training, every scenario" in text
+    assert "Seeds per scenario: 10 (0, 1, 2, 3, 4, 5, 6, 7, 8, 9)" in text
+    assert "| OF15-large | 10 | training |" in text and "| OF15-large | -0.49" in text  # vs base
+    # each run's success with a Wilson interval over its 60 training episodes (2 per robot)
+    assert "| base-s0 | training | 60 / 60 / 0 | 0.963 [0.886, 0.991] |" in text
+
+
+def test_report_cli_writes_the_figures(tmp_path):
+    for k in range(2):
+        for s, final in (("base", 0.9), ("OF15", 0.7), ("IF15-large", 0.8), ("OF2", 0.6)):
+            write_run(tmp_path, s, k, curve(final))
+    assert report.main([str(tmp_path), "--reps", str(REPS)]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    pngs = ["fig2_score", "fig2_success", "fig3_score", "fig3_success", "other_score", "other_success"]
+    for png in pngs + ["final_success", "profiles"]:
+        assert (tmp_path / f"{png}.png").stat().st_size > 1000 and f"({png}.png)" in text
+
+
+def _evaluation(run: str, steps: int, success: dict[str, float]) -> dict:
+    """A row as kuka_mjx.evaluate --json writes it (20 episodes per robot, 30 robots)."""
+    row = {"run": f"results/{run}", "env_steps": steps, "episodes_per_robot": 20}
+    for g, p in success.items():
+        n = 0 if math.isnan(p) else 600 if g == "all" or math.isnan(success["perturbed"]) else 300
+        row[g] = {"episodes": n, "success": p, "success_se": 0.0, "score": 100.0 * p, "length": 1.0}
+    return row
+
+
+def test_re_evaluations_replace_training_finals_where_every_seed_has_one(tmp_path):
+    for k in range(5):
+        write_run(tmp_path, "base", k, curve(0.9))
+        write_run(tmp_path, "IF15", k, curve(0.3))
+    final = EVALS * 100_000
+    rows = [_evaluation(f"base-s{k}", final, {"all": 1.0, "clean": 1.0, "perturbed": math.nan}) for k in range(5)]
+    rows += [_evaluation(f"IF15-s{k}", final, {"all": 0.5, "clean": 0.6, "perturbed": 0.4}) for k in range(4)]
+    rows += [_evaluation("IF15-s4", final - 100_000, {"all": 0.9, "clean": 0.9, "perturbed": 0.9})]  # stale
+    (tmp_path / report.EVALUATIONS).write_text(json.dumps(rows))
+    s = study(tmp_path)
+    assert s.sums["base"].source == "re-evaluated" and list(s.sums["base"].success()) == [1.0] * 5
+    assert s.sums["IF15"].source == "training"  # one seed lacks a current re-evaluation: all from training
+    text = report.write_report(tmp_path, REPS, figures=False).read_text()
+    assert "Final success from: re-evaluated (base); training (IF15). Re-evaluations: 20 episodes per robot." in text
+    assert "Not re-evaluated at their final step (training evaluations used): IF15-s4." in text
+    assert "| base-s0 | re-evaluated | 600 / 600 / 0 | 1.000 [0.994, 1.000] |" in text  # Wilson, not [1, 1]
+    (tmp_path / report.EVALUATIONS).write_text("{not json")
+    with pytest.raises(SystemExit) as e:
+        report.main([str(tmp_path)])
+    assert e.value.code == 2
+
+
+def test_a_directory_of_evaluations_alone_is_reported_without_curves(tmp_path):
+    rows = [_evaluation(f"{s}-s{k}", 4_003_200, {"all": p, "clean": p, "perturbed": p}) for s, p in
+            (("IF5", 0.95), ("OF15", 0.6)) for k in range(3)]  # fmt: skip
+    rows.append(_evaluation("not-a-run-name", 1, {"all": 0.1, "clean": 0.1, "perturbed": 0.1}))
+    (tmp_path / report.EVALUATIONS).write_text(json.dumps(rows))
+    assert report.main([str(tmp_path), "--reps", str(REPS)]) == 0
+    text = (tmp_path / "REPORT.md").read_text()
+    assert "Read from `evaluations.json` alone" in text and "| IF5 | 3 | re-evaluated |" in text
+    assert "3 seeds in some scenario: fewer than the 5 any rule needs" in text
+    assert "no learning curves for OF15" in text  # C11 needs OF15's curves
+    assert not (tmp_path / "fig2_success.png").exists() and (tmp_path / "profiles.png").is_file()
+
+
+def test_report_names_the_magnitude_set(tmp_path):
+    write_run(tmp_path / "code", "OF5", 0, curve(0.9), magnitudes="code")
+    assert "Magnitude set: **code**" in report.write_report(tmp_path / "code", REPS, figures=False).read_text()
+    write_run(tmp_path / "mixed", "OF5", 0, curve(0.9), magnitudes="code")
+    write_run(tmp_path / "mixed", "OF15", 0, curve(0.9))  # no field: the paper's text
+    runs = report.load_runs(tmp_path / "mixed")
+    assert sorted(r.magnitudes for r in runs) == ["code", "paper"]
+
+
+def test_report_cli_bad_input(tmp_path):
+    for argv in ([str(tmp_path / "missing")], [str(tmp_path)], [str(tmp_path), "--reps", "5"]):
+        with pytest.raises(SystemExit) as e:
+            report.main(argv)
+        assert e.value.code == 2, argv
