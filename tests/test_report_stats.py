@@ -311,6 +311,25 @@ def test_report_names_the_magnitude_set(tmp_path):
     assert sorted(r.magnitudes for r in runs) == ["code", "paper"]
 
 
+def test_old_metrics_without_loss_columns_are_read_and_broken_ones_are_one_line_errors(tmp_path):
+    write_run(tmp_path, "base", 0, curve(0.9))
+    path = tmp_path / "base-s0" / "metrics.csv"
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    for drop, ok in (("total_loss", True), ("all_success", False)):
+        keep = [k for k in rows[0] if k != drop]
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=keep, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
+        if ok:  # files written before the losses were logged (docs/learning-original-arm)
+            assert report.load_runs(tmp_path)[0].complete
+        else:
+            with pytest.raises(SystemExit) as e:
+                report.main([str(tmp_path)])
+            assert e.value.code == 2
+
+
 def test_report_cli_bad_input(tmp_path):
     for argv in ([str(tmp_path / "missing")], [str(tmp_path)], [str(tmp_path), "--reps", "5"]):
         with pytest.raises(SystemExit) as e:

@@ -2,7 +2,8 @@
 
     python -m sweeps.report RESULTS_DIR [--reps N]
 
-Reads every complete run directory (config.json, metrics.csv, final.json) under RESULTS_DIR
+Reads every complete run directory under RESULTS_DIR (config.json, metrics.csv, and final.json
+or metrics that reach the run's step budget)
 and, when there is one, RESULTS_DIR/evaluations.json: the final policies re-evaluated on many
 more episodes (`python -m kuka_mjx.evaluate RESULTS_DIR/*/ --json RESULTS_DIR/evaluations.json`,
 600 episodes at --episodes 20). A scenario's final success is read from those re-evaluations
@@ -79,7 +80,8 @@ A's and B's seeds resampled independently (stratified by scenario when A or B po
 each scenario weighing equally). Not paired by seed: seed k starts from the same networks in
 every scenario, but a perturbation changes every trajectory from the first step on. **No rule
 decides with fewer than {stats.MIN_SEEDS} seeds in a scenario it reads** (at 3 seeds no bootstrap
-or permutation test can hold 5 %): such a part is *{UNDECIDED}*. Each part is tested at 95 %
+or permutation test can hold 5 %; pooling 8 scenarios of 3 seeds, the comparison false-alarmed on
+8 % of null sets): such a part is *{UNDECIDED}*. Each part is tested at 95 %
 on its own; nothing corrects for the number of parts.
 
 **Parts.** Each part *{HOLDS}*, is *{CONTRADICTED}*, is *{UNDECIDED}* (the interval does not
@@ -167,9 +169,15 @@ def load_runs(results: Path) -> list[RunData]:
             continue
         with open(d / "metrics.csv", newline="") as f:
             rows = list(csv.DictReader(f))
-        metrics = {k: np.array([float(r[k]) for r in rows]) for k in run_io.METRIC_FIELDS}
+        try:  # the report reads the evaluations; older files lack later training fields (the losses)
+            metrics = {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", *run_io.EVAL_FIELDS)}
+        except (KeyError, TypeError, ValueError) as e:
+            raise ReportError(f"{d / 'metrics.csv'}: unreadable ({type(e).__name__}: {e})") from e
         config = run_io.config_from_json(d)
-        runs.append(RunData(d.name, config, run_io.is_complete(d), metrics, _magnitudes(d, config)))
+        # complete: final.json, or (a run copied without it, as under docs/) curves that reach the budget
+        steps = metrics["env_steps"]
+        complete = run_io.is_complete(d) or (len(steps) > 0 and steps[-1] >= config.total_steps)
+        runs.append(RunData(d.name, config, complete, metrics, _magnitudes(d, config)))
     return runs
 
 
@@ -818,7 +826,7 @@ def _setup(runs: Sequence[RunData], study: Study, evals: dict[str, dict]) -> lis
     sums = study.sums
     complete = [r for r in runs if r.complete]
     lines = [
-        f"- {len(complete)} complete runs in {len(sums)} scenarios "
+        f"- {len(complete)} complete runs in {len(sums)} scenario{'s' if len(sums) != 1 else ''} "
         f"({len(runs) - len(complete)} incomplete runs ignored{': ' if len(runs) > len(complete) else ''}"
         f"{', '.join(r.name for r in runs if not r.complete)})."
     ]

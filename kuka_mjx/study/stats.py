@@ -17,8 +17,9 @@ seeds for a 95 % interval). The plain percentile interval is too narrow at ten s
 data shaped like final success rates, 8-11 % of two-scenario comparisons excluded 0 instead of
 5 %; expanded, 3.5-6 % (tests/test_report_stats.py measures the rule the report uses). With
 fewer than MIN_SEEDS seeds no interval decides anything: at three seeds a plain bootstrap
-comparison false-alarms 10-27 % of the time, and even an exact permutation test cannot reach
-5 % (its smallest two-sided p-value with 3 + 3 seeds is 0.1).
+comparison false-alarms 10-27 % of the time, even pooled over 8 scenarios of 3 seeds each 8 %,
+and an exact permutation test cannot reach 5 % (its smallest two-sided p-value with 3 + 3 seeds
+is 0.1).
 """
 
 from __future__ import annotations
