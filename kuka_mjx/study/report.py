@@ -1042,6 +1042,9 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     out += [*_runs_table(study), "", "## Figures", ""]
     for p in pngs:
         out += [f"![{p.stem}]({p.name})", ""]
+    kept = sorted(p.name for p in results.glob("*.png") if p not in pngs)
+    if figures and kept:
+        out += [f"Not drawn by this report (left from an earlier one, possibly of other rules): {', '.join(kept)}.", ""]
     return "\n".join(out)
 
 
