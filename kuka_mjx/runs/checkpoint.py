@@ -90,22 +90,97 @@ def verified_step(run_dir: Path, mgr: ocp.CheckpointManager | None = None) -> in
     raise RunError(f"{run_dir} has no complete checkpoint to resume from")
 
 
+def leaf_name(path: tuple[Any, ...]) -> str:
+    """A leaf's place in the state, e.g. `env_state.info.perturbation.obs_offset`."""
+    parts = []
+    for key in path:
+        for attr in ("name", "key", "idx"):  # GetAttrKey, DictKey, SequenceKey / FlattenedIndexKey
+            if hasattr(key, attr):
+                parts.append(str(getattr(key, attr)))
+                break
+        else:
+            parts.append(str(key))
+    return ".".join(parts)
+
+
 def saveable(ts: TrainState) -> dict[str, Any]:
-    """The state as {leaf index: array}; orbax refuses zero-size arrays (MJX has some)."""
-    return {str(i): x for i, x in enumerate(jax.tree.leaves(ts)) if x.size > 0}
+    """The state as {leaf name: array}; orbax refuses zero-size arrays (MJX has some).
+
+    Named leaves, not positions: a later version that adds a field to the state (a new
+    perturbation kind, say) can still restore this checkpoint, the new leaf taking its default.
+    """
+    return {leaf_name(path): x for path, x in jax.tree_util.tree_flatten_with_path(ts)[0] if x.size > 0}
 
 
-def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState) -> TrainState:
-    leaves, treedef = jax.tree.flatten(abstract)
-    saved = mgr.restore(step, args=ocp.args.StandardRestore(saveable(abstract)))
-    return treedef.unflatten([saved.get(str(i), jnp.zeros(x.shape, x.dtype)) for i, x in enumerate(leaves)])
+# The first checkpoints (before 2026-12-15's named leaves) keyed leaves by position.
+_TAIL = 3  # rng, env_steps, updates: the TrainState fields after env_state
 
 
-def restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainState) -> TrainState:
-    """The newest checkpoint whose digest matches, or a RunError saying why there is none."""
+def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState, resume: bool) -> TrainState:
+    paths, treedef = jax.tree_util.tree_flatten_with_path(abstract)
+    names = [leaf_name(p) for p, _ in paths]
+    saved = mgr.restore(step, args=ocp.args.StandardRestore())
+    if all(k.isdigit() for k in saved):
+        saved = _from_positions(saved, abstract, names, resume)
+    missing = [n for n, (_, x) in zip(names, paths) if n not in saved and x.size > 0]
+    if any(not n.startswith("env_state.") for n in missing):
+        raise RunError(f"the checkpoint has no {missing[0]}: it was written for another network or optimiser")
+    leaves = []
+    for name, (_, x) in zip(names, paths):
+        value = saved.get(name)
+        if value is None:
+            # A field a later version added to the environment state: zeros are its clean,
+            # empty value (no error, an empty history), so the run goes on as it was.
+            leaves.append(jnp.zeros(x.shape, x.dtype))
+        elif tuple(value.shape) != tuple(x.shape) and name.startswith("env_state.") and not resume:
+            leaves.append(jnp.zeros(x.shape, x.dtype))  # evaluation never reads the episode state
+        elif tuple(value.shape) != tuple(x.shape):
+            raise RunError(f"checkpoint leaf {name} has shape {tuple(value.shape)}, this configuration {x.shape}")
+        else:
+            leaves.append(jnp.asarray(value, x.dtype))
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def _from_positions(saved: dict[str, Any], abstract: TrainState, names: list[str], resume: bool) -> dict[str, Any]:
+    """A positional checkpoint as named leaves. Networks, optimiser and normaliser come first
+    and the counters last, in every version; the environment state between them is taken
+    only if its layout still has the same number of leaves."""
+    leaves = jax.tree.leaves(abstract)
+    head = len(jax.tree.leaves((abstract.params, abstract.opt_state, abstract.normalizer)))
+    old_total = max(int(k) for k in saved) + 1
+    out = {}
+    for i, name in enumerate(names):
+        if i < head:
+            j = i
+        elif i >= len(leaves) - _TAIL:
+            j = i - len(leaves) + old_total
+        elif old_total == len(leaves):
+            j = i
+        elif resume:
+            raise RunError(
+                "the checkpoint was written by an older kuka_mjx whose environment state had another "
+                "layout: it can be evaluated, but not resumed"
+            )
+        else:
+            continue  # evaluation starts fresh episodes: the environment state is not read
+        if str(j) in saved:
+            out[name] = saved[str(j)]
+    if not resume:  # leave nothing of env_state missing-but-required: zeros stand in, unused
+        out.update({n: jnp.zeros(x.shape, x.dtype) for n, x in zip(names, leaves) if n not in out})
+    return out
+
+
+def restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainState, resume: bool = True) -> TrainState:
+    """The newest checkpoint whose digest matches, or a RunError saying why there is none.
+
+    `resume=False` (evaluation) also accepts a checkpoint whose environment state cannot be
+    mapped onto today's: evaluation starts fresh episodes and never reads it.
+    """
     step = verified_step(run_dir, mgr)
     try:
-        return _restore(mgr, step, abstract)
+        return _restore(mgr, step, abstract, resume)
+    except RunError as e:
+        raise RunError(f"checkpoint {step} in {run_dir}: {e}") from e
     except Exception as e:  # orbax raises many types for a checkpoint it cannot read
         reason = str(e).splitlines()[0][:160]
         raise RunError(f"checkpoint {step} in {run_dir} cannot be restored ({type(e).__name__}: {reason})") from e
@@ -116,7 +191,7 @@ def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
     abstract = jax.eval_shape(
         algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.observation_size)
     )
-    return restore_newest(run_dir, manager(run_dir), abstract)
+    return restore_newest(run_dir, manager(run_dir), abstract, resume=False)
 
 
 def index(tree: Any, i: int) -> Any:
