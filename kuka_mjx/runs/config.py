@@ -113,8 +113,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
-    # The default with the rate annealed linearly to zero over the run (README, "Learning").
-    "anneal": {"anneal_learning_rate": True},
+    # The default until the rate was annealed: a constant ceiling of 1e-3 (README, "Learning":
+    # 10 seeds, min 0.91).
+    "unannealed": {"anneal_learning_rate": False},
     # Advantages normalised per robot (issue 12: a perturbed minority should not steer the policy).
     "robot-advantages": {"advantage_normalization": "robot"},
     # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
@@ -128,6 +129,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "unrolls_per_update": 8,
         "update_epochs": 4,
         "max_learning_rate": 1e-2,
+        "anneal_learning_rate": False,
     },
 }
 

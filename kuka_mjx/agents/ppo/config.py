@@ -21,8 +21,8 @@ class PPOConfig:
     max_learning_rate: float = 1e-3
     # Scale every step by 1 - (steps done / total steps), as CleanRL's `anneal_lr`: the rate
     # (adaptive or fixed) reaches zero at the end of the budget, so the final policy is not the
-    # last sample of a full-rate random walk.
-    anneal_learning_rate: bool = False
+    # last sample of a full-rate walk. On `base`, 10 seeds: min 0.908 -> 0.992 (README, "Learning").
+    anneal_learning_rate: bool = True
     discounting: float = 0.995
     # 1: Monte-Carlo returns within the unroll, as the original's BatchPPO (README, "Learning":
     # with 0.95 and 20-step unrolls, 5 seeds on the original arm ended at 0.70-0.98).
