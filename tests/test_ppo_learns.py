@@ -1,10 +1,11 @@
 """PPO learns: a short budget on an easy configuration beats the untrained policy by a clear margin.
 
 Easy: 8 robots, the real arm's rated joint speeds and 100-step episodes, so that lowering
-the fingertip towards the block pays within an episode. Measured: the deterministic
-evaluation score goes from -483 (untrained) to -309 after 240 updates (192k steps), while
-the same run with the advantages' sign flipped ends at -504. The margin asked for, 100,
-sits between the two.
+the fingertip towards the block pays within an episode. Measured with a constant rate: the
+deterministic evaluation score goes from -483 (untrained) to -309 after 240 updates (192k
+steps), while the same run with the advantages' sign flipped ends at -504. The margin asked
+for, 100, sits between the two. The default anneals over its 4M-step budget, so over these
+192k steps the rate falls only 5 %; both tests pass with it too.
 """
 
 from __future__ import annotations
