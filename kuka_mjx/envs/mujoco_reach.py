@@ -9,10 +9,15 @@ it equals `mujoco.mj_jacSite` (tests/test_parity.py checks this), and calling it
 a single IK implementation.
 
 A robot's perturbation is the one `perturbations.scenario(name, robots).stacked(OBS_SIZE)` gives
-robot `robot`, converted to numpy, applied by the same `Perturbation` methods as in MJX;
-its IV/OV noise is drawn from the env's numpy Generator (MJX draws it from jax keys, so
-noisy episodes are statistically, not bitwise, the same). Noise is drawn every step even
-for a clean robot, so a clean and a perturbed env seeded alike see the same block poses.
+robot `robot`, converted to numpy, applied by the same `Perturbation` methods and reach.py
+functions as in MJX; its variable noise (IV/OV/EV/GV) is drawn from the env's numpy Generator
+(MJX draws it from jax keys, so noisy episodes are statistically, not bitwise, the same).
+Noise is drawn every step even for a clean robot, so a clean and a perturbed env seeded alike
+see the same block poses. Calibration errors are modelled the other way round on purpose:
+this env simulates the *true* arm (its base really moved by a BF offset, its joints at their
+true angles), so renders show the arm where it is, and the robot's belief is derived
+(`believed_pose` at the readings, less the base offset); MJX simulates the belief and derives
+the truth. The parity test checks that the two agree.
 
 Parity with MJX (tests/test_parity.py), for both arms. The kinematic arm (the default)
 applies the same `position_control` law and then `mj_kinematics`. The dynamic arm's step is
@@ -41,7 +46,9 @@ from kuka_mjx.envs.reach import (
     ReachConfig,
     SceneIds,
     advance_target,
+    believed_pose,
     block_distance,
+    delay_line,
     displacement,
     home_qpos,
     ik_joint_step,
@@ -55,17 +62,31 @@ from kuka_mjx.envs.reach import (
 
 
 def robot_perturbation(
-    scenario: str = "base", robot: int = 0, robots: int = pert.DEFAULT_ROBOTS, magnitude: float | None = None
+    scenario: str = "base",
+    robot: int = 0,
+    robots: int = pert.DEFAULT_ROBOTS,
+    magnitude: float | None = None,
+    magnitudes: str = pert.DEFAULT_MAGNITUDES,
 ) -> tuple[pert.Perturbation, str, float]:
-    """Robot `robot`'s perturbation in `scenario` (numpy leaves), its kind and magnitude.
+    """Robot `robot`'s perturbation in `scenario` (numpy leaves), its kind and (first kind's) magnitude.
 
     ValueError for an unknown scenario or a robot index outside the scenario.
     """
-    sc = pert.scenario(scenario, robots, magnitude)
+    p, sc = _robot(scenario, robot, robots, magnitude, magnitudes)
+    return p, sc.kinds[robot], sc.magnitudes[robot]
+
+
+def _robot(
+    scenario: str, robot: int, robots: int, magnitude: float | None, magnitudes: str
+) -> tuple[pert.Perturbation, pert.Scenario]:
+    sc = pert.scenario(scenario, robots, magnitude, magnitudes)
     if not 0 <= robot < sc.num_robots:
         raise ValueError(f"robot {robot} is out of range: scenario {scenario} has robots 0..{sc.num_robots - 1}")
-    p = jax.tree.map(lambda x: np.asarray(x[robot], np.float64), sc.stacked(OBS_SIZE))
-    return p, sc.kinds[robot], sc.magnitudes[robot]
+    # Delays stay whole numbers (ring-buffer indices); everything else float64 as the simulator.
+    p = jax.tree.map(
+        lambda x: np.asarray(x[robot], np.int64 if x.dtype == np.int32 else np.float64), sc.stacked(OBS_SIZE)
+    )
+    return p, sc
 
 
 class MujocoReach:
@@ -79,20 +100,30 @@ class MujocoReach:
         magnitude: float | None = None,
         robots: int = pert.DEFAULT_ROBOTS,
         seed: int | None = None,
+        magnitudes: str = pert.DEFAULT_MAGNITUDES,
     ):
         self.config = config or ReachConfig()
         self.model = load_model()
+        self.scenario, self.robot = scenario, robot
+        self.perturbation, sc = _robot(scenario, robot, robots, magnitude, magnitudes)
+        self.kind, self.magnitude, self.label = sc.kinds[robot], sc.magnitudes[robot], sc.label(robot)
+        # BF: this arm's base truly sits base_offset away from where its kinematics (and MJX) put it.
+        self.model.body_pos[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "base")] += (
+            self.perturbation.base_offset
+        )
         self.data = mujoco.MjData(self.model)
         self.ids = SceneIds.of(self.model)
         self.home_qpos = home_qpos(self.config)
-        self.scenario, self.robot = scenario, robot
-        self.perturbation, self.kind, self.magnitude = robot_perturbation(scenario, robot, robots, magnitude)
         self.rng = np.random.default_rng(seed)
         self.target = np.asarray(self.config.home_fingertip, np.float64)
         self.target_yaw = 0.0
         self.block_pos = np.zeros(3)
         self.block_yaw = 0.0
         self.steps = 0
+        self.encoder_error = np.zeros(pert.JOINTS)  # readings minus true joint angles (EF/EV)
+        self.ctrl_read = self.home_qpos.copy()  # the servo setpoints, in readings (dynamic arm)
+        self.obs_history = np.zeros((pert.MAX_DELAY + 1, OBS_SIZE))
+        self.action_history = np.zeros((pert.MAX_DELAY + 1, self.config.action_size))
         self.reset()
 
     @property
@@ -105,6 +136,7 @@ class MujocoReach:
 
     @property
     def fingertip(self) -> np.ndarray:
+        """Where the fingertip truly is (this env simulates the true arm)."""
         return self.data.site_xpos[self.ids.fingertip].copy()
 
     @property
@@ -137,49 +169,79 @@ class MujocoReach:
         self.block_pos = pos
         self.block_yaw = float(yaw if block_yaw is None else block_yaw)
 
+        # The arm is homed by its encoders: the readings at home, the true joints at home less the error.
+        self.encoder_error = self.perturbation.encoder_error(self.rng)
+        self.ctrl_read = self.home_qpos.copy()
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
-        d.qpos[:] = self.home_qpos
-        d.ctrl[:] = self.home_qpos
+        d.qpos[:] = self.home_qpos - self.encoder_error
+        d.ctrl[:] = self.ctrl_read - self.encoder_error
         d.mocap_pos[0] = self.block_pos  # only for renders: contacts are off
         d.mocap_quat[0] = yaw_quat(self.block_yaw, np)
         mujoco.mj_forward(m, d)
         self.target = np.asarray(cfg.home_fingertip, np.float64)
         self.target_yaw = 0.0
         self.steps = 0
-        return self._observe()
+        obs = self._observe()
+        self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
+        self.action_history = np.zeros_like(self.action_history)
+        return obs
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         """One control step: command -> IK -> physics -> observation, reward, done."""
         cfg, m, d, p = self.config, self.model, self.data, self.perturbation
-        dxyz, dyaw = displacement(cfg, np.asarray(action, np.float64), np)
+        action, self.action_history = delay_line(
+            self.action_history, np.asarray(action, np.float64), p.act_delay, self.steps, np
+        )
+        dxyz, dyaw = displacement(cfg, action, np)
         dxyz = p.corrupt_displacement(dxyz, self.rng)
         self.target, target_yaw = advance_target(cfg, self.target, self.target_yaw, dxyz, dyaw, np)
         self.target_yaw = float(target_yaw)
+        # Once per control step, as MJX: the readings after it carry `error_next`.
+        error_next, gain = p.encoder_error(self.rng), p.gain_factor(self.rng)
         n = self.ids.nq_arm
-        for _ in range(cfg.action_repeat):
-            q = d.qpos[:n].copy()
-            dq_ik = ik_joint_step(cfg, self.ids.read(d), self.target, self.target_yaw, q, self.home_qpos, np)
+        for i in range(cfg.action_repeat):
+            q = d.qpos[:n].copy()  # the true angles
+            read = q + self.encoder_error
+            s = believed_pose(self._believed_base(), self.encoder_error, np)
+            dq_ik = ik_joint_step(cfg, s, self.target, self.target_yaw, read, self.home_qpos, np) * gain
             if cfg.arm == "kinematic":  # as ReachEnv._arm_step: the joints follow the law, then kinematics
                 q_new = position_control(cfg, m, q, dq_ik, np)
                 d.qvel[:n] = (q_new - q) / m.opt.timestep
                 d.qpos[:n] = q_new
                 d.ctrl[:] = q + dq_ik
                 mujoco.mj_kinematics(m, d)
-                continue
-            d.ctrl[:] = rate_limit(cfg, m, d.ctrl, q + dq_ik, np)
-            # Second half of the step first, then the position/velocity stages, as
-            # ReachEnv._physics_step: kinematics stay current with qpos.
-            mujoco.mj_step2(m, d)
-            mujoco.mj_step1(m, d)
+            else:
+                # The servos regulate the readings: their true setpoint is the reading's less the error.
+                self.ctrl_read = rate_limit(cfg, m, self.ctrl_read, read + dq_ik, np)
+                d.ctrl[:] = self.ctrl_read - self.encoder_error
+                # Second half of the step first, then the position/velocity stages, as
+                # ReachEnv._physics_step: kinematics stay current with qpos.
+                mujoco.mj_step2(m, d)
+                mujoco.mj_step1(m, d)
+            if i == cfg.action_repeat - 1:
+                self.encoder_error = error_next
         self.steps += 1
         distance = self.distance
         reward, success = reward_fn(cfg, np.float64(distance), np)
         success = bool(success)
         truncated = not success and self.steps >= cfg.max_episode_steps
         info = {"distance": distance, "success": success, "truncated": truncated, "steps": self.steps}
-        return self._observe(), float(reward), success or truncated, info
+        obs, self.obs_history = delay_line(self.obs_history, self._observe(), p.obs_delay, self.steps, np)
+        return obs, float(reward), success or truncated, info
+
+    def _believed_base(self) -> dict[str, np.ndarray]:
+        """The poses as the robot's kinematics place them: this model's true ones less the base offset."""
+        s = self.ids.read(self.data)
+        shift = self.perturbation.base_offset
+        return {
+            **s,
+            "gripper_pos": s["gripper_pos"] - shift,
+            "fingertip_pos": s["fingertip_pos"] - shift,
+            "joint_anchor": s["joint_anchor"] - shift,
+        }
 
     def _observe(self) -> np.ndarray:
-        obs = observe(self.ids.read(self.data), self.block_pos, self.block_yaw, np)
-        return self.perturbation.corrupt_observation(obs, self.rng)
+        """What the robot observes, undelayed: the poses of its readings (true angles + encoder error)."""
+        s = believed_pose(self._believed_base(), self.encoder_error, np)
+        return self.perturbation.corrupt_observation(observe(s, self.block_pos, self.block_yaw, np), self.rng)

@@ -12,6 +12,20 @@ Brax `Env` interface; `reset(rng)` starts a clean robot. A robot's perturbation
 kuka_mjx.envs.wrappers.RobotBatch calls) and lives in `state.info["perturbation"]`: it is
 data carried with the state, not a code path.
 
+`pipeline_state` is the arm as the robot's own software sees it: its joint angles are the
+encoder readings (true angles + the encoder error, EF/EV) and its base is where the robot's
+kinematic model puts it. IK, null space and observation read it as they always did; the
+truth is derived: the true joints are the readings less `info["encoder_error"]`, and the true
+fingertip (reward, success) is `believed_pose` at the true angles plus the base offset (BF);
+`ReachEnv.fingertip(state)` gives it. One step, where each kind enters:
+  action delay (DO) -> command error (OF/OV) -> target -> IK on the readings -> x gain (GF/GW/GV)
+  -> the true joints move -> new readings (new EV draw) -> reward on the true fingertip ->
+  observation of the readings' poses -> observation error (IF/IV) -> observation delay (DI).
+At a reset the arm is homed by its readings: readings at the home pose, true joints at home
+less the encoder error. With every error zero each stage is the identity bit for bit, and the
+computations the paper's kinds go through are the ones they always were (XLA's fusion, and so
+float rounding, depends on them: tests/test_regression.py pins the numbers).
+
 The task math (observation, distance, reward, command handling) is written once, over an
 array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_reach.
 """
@@ -136,12 +150,24 @@ class ReachEnv(Env):
         """A fresh episode of a clean robot: arm at home, block at a newly drawn pose."""
         return self.reset_perturbed(rng, pert.clean(OBS_SIZE))
 
-    def reset_perturbed(self, rng: jax.Array, perturbation: pert.Perturbation) -> State:
-        """A fresh episode of a robot carrying `perturbation` (it stays in the state)."""
+    def reset_perturbed(
+        self,
+        rng: jax.Array,
+        perturbation: pert.Perturbation,
+        block_pos: jax.Array | None = None,
+        block_yaw: jax.Array | None = None,
+    ) -> State:
+        """A fresh episode of a robot carrying `perturbation` (it stays in the state).
+
+        The block pose is drawn from `rng` unless given (`block_pos`, `block_yaw`: the draw is
+        made either way, so the rng stream does not depend on it).
+        """
         rng, k_block, k_obs = jax.random.split(rng, 3)
-        block_pos, block_yaw = sample_block(self.config, k_block)
+        drawn_pos, drawn_yaw = sample_block(self.config, k_block)
+        block_pos = drawn_pos if block_pos is None else jnp.asarray(block_pos, jnp.float32)
+        block_yaw = drawn_yaw if block_yaw is None else jnp.asarray(block_yaw, jnp.float32)
         data = self._home_data.replace(mocap_pos=block_pos[None], mocap_quat=yaw_quat(block_yaw)[None])
-        obs = observe(self.ids.read(data), block_pos, block_yaw)
+        obs = perturbation.corrupt_observation(observe(self.ids.read(data), block_pos, block_yaw), k_obs)
         info = {
             "rng": rng,
             "perturbation": perturbation,
@@ -151,23 +177,37 @@ class ReachEnv(Env):
             "block_yaw": block_yaw,
             "steps": jnp.zeros((), jnp.int32),
             "truncation": jnp.zeros(()),
+            # Encoders (EF/EV): readings minus true joint angles, for the readings in `data`.
+            "encoder_error": perturbation.encoder_error(jax.random.fold_in(k_obs, 1)),
+            # Latency (DI/DO): what was observed and commanded in the last MAX_DELAY + 1 steps.
+            "obs_history": jnp.broadcast_to(obs, (pert.MAX_DELAY + 1, *obs.shape)),
+            "action_history": jnp.zeros((pert.MAX_DELAY + 1, self.action_size)),
         }
         metrics = {"distance": self._distance(data, info), "success": jnp.zeros(())}
-        return State(data, perturbation.corrupt_observation(obs, k_obs), jnp.zeros(()), jnp.zeros(()), metrics, info)
+        return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One control step: command -> IK -> physics -> observation, reward, done."""
         cfg, info = self.config, state.info
+        p = info["perturbation"]
         rng, k_act, k_obs = jax.random.split(info["rng"], 3)
+        action, action_history = delay_line(info["action_history"], action, p.act_delay, info["steps"], jnp)
         dxyz, dyaw = displacement(cfg, action, jnp)
-        dxyz = info["perturbation"].corrupt_displacement(dxyz, k_act)
+        dxyz = p.corrupt_displacement(dxyz, k_act)
         target, target_yaw = advance_target(cfg, info["target"], info["target_yaw"], dxyz, dyaw, jnp)
+        # Drawn once per control step (fold_in leaves the paper's keys, and so its numbers, as they were):
+        # the readings after this step carry `delta`, the joints move `gain` x what they are told.
+        delta, delta_next = info["encoder_error"], p.encoder_error(jax.random.fold_in(k_act, 1))
+        gain = p.gain_factor(jax.random.fold_in(k_act, 2))
 
         data = state.pipeline_state
-        for _ in range(cfg.action_repeat):
-            data = self._arm_step(data, target, target_yaw)
+        for i in range(cfg.action_repeat):
+            error_after = delta_next if i == cfg.action_repeat - 1 else delta
+            data = self._arm_step(data, target, target_yaw, delta, error_after, gain)
+            delta = error_after
 
-        info = {**info, "rng": rng, "target": target, "target_yaw": target_yaw}
+        info = {**info, "rng": rng, "target": target, "target_yaw": target_yaw, "action_history": action_history}
+        info["encoder_error"] = delta_next
         distance = self._distance(data, info)
         reward, success = reward_fn(cfg, distance, jnp)
         steps = info["steps"] + 1
@@ -175,26 +215,47 @@ class ReachEnv(Env):
         done = jnp.maximum(success, truncation)
         info = {**info, "steps": steps, "truncation": truncation}
         obs = observe(self.ids.read(data), info["block_pos"], info["block_yaw"])
-        obs = info["perturbation"].corrupt_observation(obs, k_obs)
+        obs = p.corrupt_observation(obs, k_obs)
+        obs, obs_history = delay_line(info["obs_history"], obs, p.obs_delay, steps, jnp)
+        info["obs_history"] = obs_history
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
+    def fingertip(self, state: State) -> jax.Array:
+        """Where the fingertip truly is (the reward's), from the believed arm in `state.pipeline_state`."""
+        return self._true_fingertip(state.pipeline_state, state.info)
+
     # -- the arm's motion law: command target -> IK -> joints ---------------------------
 
-    def _arm_step(self, data: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> mjx.Data:
-        """One 240 Hz step of the arm towards the IK solution for `target`."""
+    def _arm_step(
+        self,
+        data: mjx.Data,
+        target: jax.Array,
+        target_yaw: jax.Array,
+        error: jax.Array,
+        error_after: jax.Array,
+        gain: jax.Array,
+    ) -> mjx.Data:
+        """One 240 Hz step of the arm towards the IK solution for `target`.
+
+        `data` holds the encoder readings: the true angles + `error`. IK works on them; the true
+        joints move by `gain` x its step; the new readings carry `error_after`.
+        """
         q = data.qpos[: self.ids.nq_arm]
-        dq_ik = ik_joint_step(self.config, self.ids.read(data), target, target_yaw, q, self.home_qpos, jnp)
+        dq_ik = ik_joint_step(self.config, self.ids.read(data), target, target_yaw, q, self.home_qpos, jnp) * gain
         if self.config.arm == "kinematic":
-            q_new = position_control(self.config, self.mj_model, q, dq_ik, jnp)
-            qvel = (q_new - q) / self.mj_model.opt.timestep
+            q_true = q - error
+            q_new = position_control(self.config, self.mj_model, q_true, dq_ik, jnp)  # joint limits: true angles
+            qvel = (q_new - q_true) / self.mj_model.opt.timestep
             # ctrl keeps the IK target, as the position servo's setpoint would. Kinematics are
             # all that IK, observation and reward read: no mass matrix, no integration.
-            return mjx.kinematics(self.mjx_model, data.replace(qpos=q_new, qvel=qvel, ctrl=q + dq_ik))
+            return mjx.kinematics(self.mjx_model, data.replace(qpos=q_new + error_after, qvel=qvel, ctrl=q + dq_ik))
+        # The servos regulate what the encoders read, as a real arm's do; the dynamics are evaluated
+        # at the readings, an O(encoder error) approximation of the mass matrix.
         ctrl = rate_limit(self.config, self.mj_model, data.ctrl, q + dq_ik, jnp)
-        return self._physics_step(data.replace(ctrl=ctrl))
+        return self._physics_step(data.replace(ctrl=ctrl), error_after - error)
 
-    def _physics_step(self, data: mjx.Data) -> mjx.Data:
+    def _physics_step(self, data: mjx.Data, reading_change: jax.Array) -> mjx.Data:
         # mjx.step would run the position stage (kinematics) before integrating, leaving
         # site poses one step stale. Running the second half of the step first and the
         # position/velocity stages after keeps `data` consistent with its qpos, so IK,
@@ -205,15 +266,18 @@ class ReachEnv(Env):
         data = mjx.fwd_actuation(m, data)
         data = mjx.fwd_acceleration(m, data)
         data = mjx.euler(m, data.replace(qacc=data.qacc_smooth))
+        data = data.replace(qpos=data.qpos.at[: self.ids.nq_arm].add(reading_change))  # EV: a new reading
         data = mjx.fwd_position(m, data)
         return mjx.fwd_velocity(m, data)
 
     # -- task helpers -----------------------------------------------------------------
 
+    def _true_fingertip(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
+        return true_fingertip(self.ids.read(data), info["encoder_error"], info["perturbation"].base_offset, jnp)
+
     def _distance(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
-        return block_distance(
-            self.config, data.site_xpos[self.ids.fingertip], info["block_pos"], info["block_yaw"], jnp
-        )
+        tip = self._true_fingertip(data, info)
+        return block_distance(self.config, tip, info["block_pos"], info["block_yaw"], jnp)
 
 
 # -- scene ------------------------------------------------------------------------
@@ -251,7 +315,7 @@ class SceneIds:
         return cls(
             gripper=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "gripper"),
             fingertip=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "fingertip"),
-            nq_arm=7,
+            nq_arm=pert.JOINTS,  # the arm's 7 hinges (encoder and gain errors are sized by it)
         )
 
     def read(self, data: Any) -> dict[str, Any]:
@@ -307,6 +371,70 @@ def ik_joint_step(
     rot_target = ik.yaw_rotation(target_yaw, xp) @ GRIPPER_DOWN
     error = xp.concatenate([target - s["fingertip_pos"], ik.orientation_error(s["fingertip_rot"], rot_target, xp)])
     return ik.dls_step(jac, error, q, q_rest, config.ik_damping, config.ik_nullspace_gain, xp)
+
+
+def believed_pose(s: dict[str, Any], delta: Any, xp: Any, frames: bool = True) -> dict[str, Any]:
+    """The poses of `s` (SceneIds.read at joint angles q) at q + `delta`.
+
+    A change of joint i turns everything beyond it about joint i's axis through its anchor. Applied
+    from the last joint to the first, each turn uses an axis that the later ones did not move, so the
+    result is the forward kinematics at q + delta exactly (tests/test_parity.py checks it against
+    mj_kinematics), at the cost of 7 small rotations instead of a kinematics pass. Each turn is
+    written v + (R - I) v (Rodrigues): with delta = 0 every pose comes back bit for bit.
+    `frames=False` moves the joint chain and the fingertip point only (what the reward needs).
+    """
+    n = delta.shape[0]
+    anchor, axis = s["joint_anchor"], s["joint_axis"]
+    sites = [s["gripper_pos"], s["fingertip_pos"]] if frames else [s["fingertip_pos"]]
+    points = xp.concatenate([anchor, xp.stack(sites)])  # anchors, then the site points
+    # Directions: the joint axes and the columns of the two site frames, as rows.
+    dirs = xp.concatenate([axis, s["gripper_rot"].T, s["fingertip_rot"].T]) if frames else axis
+    index_p = np.concatenate([np.arange(n), [n] * len(sites)])  # beyond joint i: anchors j > i, the sites
+    index_d = np.concatenate([np.arange(n), [n] * (dirs.shape[0] - n)])
+    for i in reversed(range(n)):
+        k, a = dirs[i], points[i]
+        sin, one_minus_cos = xp.sin(delta[i]), 1.0 - xp.cos(delta[i])
+
+        def turn(v: Any, k: Any = k, sin: Any = sin, one_minus_cos: Any = one_minus_cos) -> Any:
+            kv = xp.cross(k[None], v)
+            return sin * kv + one_minus_cos * xp.cross(k[None], kv)
+
+        points = points + xp.where((index_p > i)[:, None], turn(points - a[None]), 0.0)
+        dirs = dirs + xp.where((index_d > i)[:, None], turn(dirs), 0.0)
+    out = {**s, "joint_anchor": points[:n], "joint_axis": dirs[:n], "fingertip_pos": points[-1]}
+    if frames:
+        out.update(gripper_pos=points[n], gripper_rot=dirs[n : n + 3].T, fingertip_rot=dirs[n + 3 :].T)
+    return out
+
+
+def true_fingertip(s: dict[str, Any], encoder_error: Any, base_offset: Any, xp: Any) -> Any:
+    """Where the fingertip truly is, from the poses the robot believes (`s`: at its readings, true
+    angles + `encoder_error`, base where its model puts it): at the true angles, + the base offset.
+
+    A robot without encoder error takes its believed fingertip as it is (a select, not the
+    rotations' exact identity: XLA then compiles the reward as before, to the bit).
+    """
+    moved = believed_pose(s, -encoder_error, xp, frames=False)["fingertip_pos"]
+    return xp.where(xp.all(encoder_error == 0), s["fingertip_pos"], moved) + base_offset
+
+
+def delay_line(history: Any, value: Any, delay: Any, t: Any, xp: Any) -> tuple[Any, Any]:
+    """`value` enters the ring buffer `history` at step `t`; out comes the entry of step t - `delay`.
+
+    `history` has MAX_DELAY + 1 rows and `delay` <= MAX_DELAY, so the entry read is never one
+    written after it; before step `delay` of an episode it is what the reset put there (the reset
+    observation; a zero action). With delay 0 the value comes back as it went in.
+    """
+    size = history.shape[0]
+    if xp is np:
+        history = history.copy()
+        history[t % size] = value
+    else:
+        history = history.at[t % size].set(value)
+    # Delay 0 selects `value` itself, not its copy read back. Where the select sits matters: on
+    # the action (here) XLA compiles the undelayed path to the bit as before; a select on the
+    # target, just before IK, changed the tiny run's rounding (tests/test_regression.py).
+    return xp.where(delay == 0, value, history[(t - delay) % size]), history
 
 
 def position_control(config: ReachConfig, model: mujoco.MjModel, q: Any, error: Any, xp: Any) -> Any:

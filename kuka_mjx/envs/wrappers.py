@@ -93,6 +93,7 @@ class AutoReset(Wrapper):
 
         # Everything an episode starts afresh; the perturbation and the rng carry on.
         core = ("target", "target_yaw", "block_pos", "block_yaw", "steps")
+        core += ("encoder_error", "obs_history", "action_history")  # issue 13's kinds: readings, latency buffers
         data = jax.tree.map(pick, fresh.pipeline_state, data)
         for k in core:
             info[k] = pick(fresh.info[k], info[k])
