@@ -66,10 +66,15 @@ def bounded(lo: int, hi: int) -> Callable[[str], int]:
 
 
 def magnitude(text: str) -> float:
-    """An argparse type: a perturbation magnitude in [0, MAX_MAGNITUDE] metres."""
+    """An argparse type: a perturbation magnitude in [0, the largest any kind takes]; each kind's own
+    bound (1 m for the paper's kinds, MAX_DELAY steps for a delay, ...) is checked with the scenario."""
+    from kuka_mjx import perturbations as pert
+
     value = number(text)
-    if not 0 <= value <= validate.MAX_MAGNITUDE:
-        raise argparse.ArgumentTypeError(f"must be in [0, {validate.MAX_MAGNITUDE:g}] metres: {text!r}")
+    if not 0 <= value <= pert.MAX_ANY_MAGNITUDE:
+        raise argparse.ArgumentTypeError(
+            f"must be in [0, {pert.MAX_ANY_MAGNITUDE:g}] (1 m for the paper's kinds; each kind's own bound): {text!r}"
+        )
     return value
 
 
@@ -85,6 +90,18 @@ def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset
 
     given = {field: getattr(args, opt) for opt, field in fields.items() if getattr(args, opt) is not None}
     return TrainConfig.of(**{**PRESETS[preset or DEFAULT_PRESET], **given})
+
+
+def add_magnitudes_option(parser: argparse.ArgumentParser) -> None:
+    """--magnitudes: the named set of default magnitudes (None = not given: the preset's, "paper")."""
+    from kuka_mjx import perturbations as pert
+
+    sets = "; ".join(f"{s.name}: {s.description}" for s in pert.MAGNITUDE_SETS.values())
+    parser.add_argument(
+        "--magnitudes",
+        choices=sorted(pert.MAGNITUDE_SETS),
+        help=f"default magnitudes of the paper's scenarios ({sets}) (default {pert.DEFAULT_MAGNITUDES})",
+    )
 
 
 def add_arm_options(parser: argparse.ArgumentParser) -> None:

@@ -57,6 +57,7 @@ MAX_DELAY = 16
 MAX_ENCODER_OFFSET = 0.5  # rad: 29 degrees, far beyond a calibration error; 2m stays < 1 rad
 MAX_GAIN = 0.9  # GW's 1 - m must stay > 0 (a joint that still moves the way it is told)
 MAX_BASE_OFFSET = 0.1  # m: a mounting error, not another cell (the block stays within reach)
+MAX_ANY_MAGNITUDE = float(MAX_DELAY)  # the largest magnitude any kind takes (a --magnitude's outer bound)
 
 Channel = Literal["observation", "command", "encoder", "gain", "base", "observation delay", "command delay"]
 

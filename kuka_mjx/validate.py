@@ -80,6 +80,8 @@ def check_config(config: TrainConfig) -> None:
     for flag, (field, lo, hi) in CONFIG_BOUNDS.items():
         whole(flag, config.get(field), lo, hi)
     name("--scenario", config.scenario)
-    if config.magnitude is not None:
-        real("--magnitude", config.magnitude, 0.0, MAX_MAGNITUDE)
-    config.make_scenario()  # unknown scenario, more perturbed robots than robots
+    if config.magnitude is not None:  # each kind's own bound is the scenario's check, below
+        from kuka_mjx import perturbations as pert
+
+        real("--magnitude", config.magnitude, 0.0, pert.MAX_ANY_MAGNITUDE)
+    config.make_scenario()  # unknown scenario or magnitude set, more perturbed robots than robots

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -11,10 +13,16 @@ import pytest
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs import ik
 from kuka_mjx.envs.mujoco_reach import MujocoReach, robot_perturbation
-from kuka_mjx.envs.reach import OBS_SIZE
+from kuka_mjx.envs.reach import OBS_SIZE, believed_pose
 
 STEPS = 200
 ROBOTS = pert.DEFAULT_ROBOTS
+
+
+@functools.cache
+def _reset_at(env):
+    """jit of env.reset_perturbed with the block placed: one compile per env, shared by the tests."""
+    return jax.jit(env.reset_perturbed)
 
 
 def _twin_runs(
@@ -23,16 +31,9 @@ def _twin_runs(
     """Fingertips, rewards, observations and dones of both simulators over STEPS fixed actions."""
     sim = MujocoReach(env.config, scenario, robot, robots=ROBOTS)
     sim.reset(seed=7)
-    state = env_reset(jax.random.PRNGKey(0))
-    # The same start: C MuJoCo's block pose and this robot's perturbation in the MJX state.
+    # The same start: this robot's perturbation and C MuJoCo's block pose in an MJX reset.
     p = jax.tree.map(lambda x: x[robot], pert.scenario(scenario, ROBOTS).stacked(OBS_SIZE))
-    info = {
-        **state.info,
-        "block_pos": jnp.asarray(sim.block_pos, jnp.float32),
-        "block_yaw": jnp.asarray(sim.block_yaw, jnp.float32),
-        "perturbation": p,
-    }
-    state = state.replace(info=info)
+    state = _reset_at(env)(jax.random.PRNGKey(0), p, jnp.asarray(sim.block_pos), jnp.asarray(sim.block_yaw))
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, (STEPS, env.action_size)).astype(np.float32)
     if x_action is not None:
         actions[:, 0] = x_action
@@ -41,7 +42,7 @@ def _twin_runs(
     for a in actions:
         state = env_step(state, jnp.asarray(a))
         obs, reward, done, _ = sim.step(a)
-        out["tip_mjx"].append(np.asarray(state.pipeline_state.site_xpos[env.ids.fingertip]))
+        out["tip_mjx"].append(np.asarray(env.fingertip(state)))  # the true fingertip (issue 13's kinds)
         out["tip_mj"].append(sim.fingertip)
         out["r_mjx"].append(float(state.reward))
         out["r_mj"].append(reward)
@@ -153,3 +154,72 @@ def test_robot_out_of_range_and_unknown_scenario():
         robot_perturbation("IV5", 30, robots=30)
     with pytest.raises(ValueError, match="unknown scenario"):
         robot_perturbation("XX5", 0)
+
+
+# -- issue 13's kinds: MJX simulates the robot's belief and derives the truth, C MuJoCo the other
+# way round (its arm base really moved for BF, its joints at their true angles), so agreement
+# checks both formulations of each kind.
+
+
+@pytest.mark.parametrize("scenario", ["EF5", "GF5", "GW5", "BF5", "DI5", "DO5", "IF5+EF5+GF5+BF5+DI5+DO5+OF5"])
+def test_new_kinds_twins_agree_over_200_steps(env, env_reset, env_step, scenario):
+    _assert_twins_agree(_twin_runs(env, env_reset, env_step, scenario, ROBOTS - 1))
+
+
+def test_believed_pose_is_mujocos_kinematics_at_the_readings():
+    """reach.believed_pose (7 rotations about the joint axes) equals mj_kinematics at q + delta."""
+    sim = MujocoReach(seed=0)
+    m, d = sim.model, sim.data
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q = sim.home_qpos + rng.uniform(-0.5, 0.5, 7)
+        delta = rng.uniform(-0.3, 0.3, 7)
+        d.qpos[:7] = q
+        mujoco.mj_kinematics(m, d)
+        believed = believed_pose({k: np.array(v) for k, v in sim.ids.read(d).items()}, delta, np)
+        d.qpos[:7] = q + delta
+        mujoco.mj_kinematics(m, d)
+        for k, v in sim.ids.read(d).items():
+            np.testing.assert_allclose(believed[k], v, atol=1e-12, err_msg=k)
+
+
+def test_ev_readings_are_drawn_alike_in_both_simulators(env, env_reset, env_step):
+    """EV: both draw each step's encoder error from U[m, 2m] per joint (MJX from jax keys, C MuJoCo
+    from its Generator), so the twins differ only by that noise's effect (the arm chases it)."""
+    run = _twin_runs(env, env_reset, env_step, "EV5", ROBOTS - 1)
+    assert np.linalg.norm(run["tip_mjx"] - run["tip_mj"], axis=1).max() < 5e-3
+    errors = {"mjx": [], "mj": []}
+    sim = MujocoReach(env.config, "EV5", ROBOTS - 1, robots=ROBOTS, seed=3)
+    state = _reset_at(env)(jax.random.PRNGKey(3), jax.tree.map(lambda x: x[-1], pert.scenario("EV5").stacked(9)))
+    for _ in range(30):
+        state = env_step(state, jnp.zeros(env.action_size))
+        sim.step(np.zeros(env.action_size))
+        errors["mjx"].append(np.asarray(state.info["encoder_error"]))
+        errors["mj"].append(sim.encoder_error.copy())
+    for e in map(np.asarray, errors.values()):
+        assert np.all((e >= M - 1e-7) & (e <= 2 * M + 1e-7)) and abs(e.mean() - 1.5 * M) < 0.2 * M
+        assert e.std() > 0.2 * M  # drawn anew every step (std of U[m, 2m]: m / sqrt(12) = 0.29 m)
+
+
+def test_gv_scales_each_joint_within_its_range_in_both_simulators(env, env_reset_perturbed, env_step):
+    """GV: one step of a GV robot against a clean one from the same state moves each joint
+    (1 + U[m, 2m]) x as far, in MJX and in C MuJoCo (joints below the speed cap)."""
+    m = pert.KIND_TABLE[pert.KINDS.index("GV")].default
+    action = np.array([0.3, -0.2, 0.2, 0.1], np.float32)
+    cap = 0.99 * np.asarray(env.config.max_joint_speed) * env.mj_model.opt.timestep
+    ratios = []
+    moved = []
+    for robot in (0, ROBOTS - 1):  # seeded alike: the same block, the clean one draws zero-width noise
+        sim = MujocoReach(env.config, "GV5", robot, robots=ROBOTS, seed=5)
+        q0 = sim.data.qpos[:7].copy()
+        sim.step(action)
+        moved.append(sim.data.qpos[:7] - q0)
+    dq_clean, dq = moved
+    ratios.append((dq / dq_clean)[np.abs(dq) < cap])
+    perts = pert.scenario("GV5").stacked(OBS_SIZE)
+    states = [env_reset_perturbed(jax.random.PRNGKey(5), jax.tree.map(lambda x, r=r: x[r], perts)) for r in (0, -1)]
+    q0 = np.asarray(states[0].pipeline_state.qpos)
+    dq_clean, dq = (np.asarray(env_step(s, jnp.asarray(action)).pipeline_state.qpos) - q0 for s in states)
+    ratios.append((dq / dq_clean)[np.abs(dq) < cap])
+    for r in ratios:
+        assert r.size >= 4 and np.all((r > 1 + m - 1e-4) & (r < 1 + 2 * m + 1e-4)) and r.std() > 1e-3, r

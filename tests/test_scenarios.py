@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -103,3 +105,110 @@ def test_kind_table_drives_construction_and_grammar():
         assert pert.scenario(f"{row.name}3", robots=4).kinds == ("clean",) + (row.name,) * 3
     with pytest.raises(ValueError, match="unknown perturbation kind"):
         pert.make("XF", 0.01, 9)
+
+
+# -- issue 13: the errors of real arms, and combinations ---------------------------------------
+
+NEW_KINDS = [k for k in pert.KIND_TABLE if not k.paper]
+
+
+@pytest.mark.parametrize(
+    ("kind", "field", "values"),
+    [
+        ("EF", "enc_offset", [0.01] * 7),
+        ("EV", "enc_noise_high", [0.02] * 7),
+        ("GF", "gain_offset", [0.01] * 7),
+        ("GW", "gain_offset", [-0.01] * 7),
+        ("GV", "gain_noise_low", [0.01] * 7),
+        ("BF", "base_offset", [0.01, 0.01, 0.0]),
+        ("DI", "obs_delay", 3),
+        ("DO", "act_delay", 3),
+    ],
+)
+def test_new_kinds_are_data_in_their_fields(kind, field, values):
+    p = pert.make(kind, 3 if kind in ("DI", "DO") else 0.01, 9)
+    np.testing.assert_allclose(np.asarray(getattr(p, field)), values, rtol=1e-6)
+    untouched = [f for f in dataclasses.fields(p) if f.name not in (field, "perturbed")]
+    if kind == "EV" or kind == "GV":  # a variable kind sets both bounds of its noise
+        untouched = [f for f in untouched if not f.name.startswith(field.rsplit("_", 2)[0] + "_noise")]
+    assert all(not np.asarray(getattr(p, f.name)).any() for f in untouched), kind
+    assert bool(p.perturbed)
+
+
+def test_terms_combine_on_the_last_robots():
+    s = pert.scenario("IF5+DI2", robots=8)
+    assert s.kinds == ("clean",) * 3 + ("IF",) * 3 + ("IF+DI",) * 2
+    assert int(s.perturbed_mask.sum()) == 5
+    stacked = s.stacked(9)
+    np.testing.assert_allclose(np.asarray(stacked.obs_offset[3:]), 0.005, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(stacked.obs_delay), [0] * 6 + [4, 4])
+    assert s.label(7) == "IF 0.005 + DI 4" and s.label(0) == "clean"
+    both = pert.scenario("OF5+BF5", robots=5).stacked(9)  # the same five robots carry both
+    np.testing.assert_allclose(np.asarray(both.act_offset[:, 0]), 0.005, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(both.base_offset[:, :2]), 0.005, rtol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("name", "magnitude", "message"),
+    [
+        ("IF5+IF2", None, "names a kind twice"),
+        ("IF5+EF5-large", None, "unknown scenario"),
+        ("IF5+", None, "unknown scenario"),
+        ("IF5+EF5", 0.01, "units differ"),
+        ("DI5", 2.5, "whole number of control steps"),
+        ("DI5", pert.MAX_DELAY + 1.0, "magnitude must be"),
+        ("GW5", 1.0, "magnitude must be"),
+        ("EF31", None, "only 30 robots"),
+    ],
+)
+def test_bad_combinations_and_magnitudes_raise(name, magnitude, message):
+    with pytest.raises(ValueError, match=message):
+        pert.scenario(name, 30, magnitude)
+
+
+@pytest.mark.parametrize("row", NEW_KINDS, ids=lambda k: k.name)
+def test_describe_shows_each_new_kind(row, capsys):
+    assert train.main(["--scenario", f"{row.name}2", "--robots", "3", "--describe"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    fields = lines[-1].split()
+    assert fields[:3] == ["2", row.name, f"{row.default:.4f}"]
+    assert " ".join(fields[3:]) == row.describe(row.default)
+
+
+def test_magnitude_sets_paper_and_code():
+    """The released code's OF is 0.0005 m and its IF25-multi spans linspace(0.005, 0.25, 25); the
+    other kinds, OF25-multi and -large are the text's in both (issue 10 §3)."""
+    code = {n: pert.scenario(n, magnitudes="code") for n in pert.SCENARIO_NAMES}
+    paper = {n: pert.scenario(n) for n in pert.SCENARIO_NAMES}
+    assert pert.scenario("OF5", magnitudes="paper") == paper["OF5"]  # "paper" is the default
+    assert code["OF5"].magnitudes[-1] == 0.0005 and code["OV5"].magnitudes[-1] == 0.005
+    np.testing.assert_allclose(code["IF25-multi"].magnitudes[5:], np.linspace(0.005, 0.25, 25))
+    differ = sorted(n for n in pert.SCENARIO_NAMES if code[n] != paper[n])
+    assert differ == ["IF25-multi", "OF15", "OF25", "OF5"]  # OF15-large, OF25-multi: the text's in both
+    assert "magnitudes code" in code["OF5"].describe().splitlines()[0]
+    with pytest.raises(ValueError, match="unknown magnitude set"):
+        pert.scenario("OF5", magnitudes="text")
+
+
+def test_magnitudes_in_config_json_describe_and_sweeps(tmp_path, capsys):
+    import json
+
+    from kuka_mjx.runs import config as run_config
+    from kuka_mjx.study import sweep
+
+    assert train.main(["--scenario", "OF5", "--magnitudes", "code", "--describe"]) == 0
+    assert "dx += 0.0005 m" in capsys.readouterr().out
+    config = train.build_config(train.parse_args(["--scenario", "OF5", "--magnitudes", "code"]))
+    assert config.magnitudes == "code" and config.make_scenario().magnitudes[-1] == 0.0005
+    assert config.static_key() == config.with_fields(magnitudes="paper").static_key()  # data: one program
+    (tmp_path / "config.json").write_text(json.dumps(run_config.config_to_json(config)))
+    assert run_config.config_from_json(tmp_path) == config
+    doc = json.loads((tmp_path / "config.json").read_text())
+    assert doc["config"]["magnitudes"] == "code"
+    del doc["config"]["magnitudes"]  # a config.json written before the field existed
+    (tmp_path / "config.json").write_text(json.dumps(doc))
+    assert run_config.config_from_json(tmp_path).magnitudes == "paper"
+    args = sweep.parse_args(["--scenarios", "OF5,IF25-multi", "--out", str(tmp_path / "s"), "--magnitudes", "code"])
+    assert sweep.base_config(args).magnitudes == "code"
+    with pytest.raises(ValueError, match="--magnitudes code does not match the resumed run's paper"):
+        train._check_resume_matches(train.parse_args(["--magnitudes", "code"]), config.with_fields(magnitudes="paper"))

@@ -44,10 +44,11 @@ class KukaReachEnv(gymnasium.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
+        magnitudes: str = pert.DEFAULT_MAGNITUDES,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None")
-        self.sim = MujocoReach(config, scenario, robot, magnitude, robots)
+        self.sim = MujocoReach(config, scenario, robot, magnitude, robots, magnitudes=magnitudes)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.sim.observation_size,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.sim.action_size,), np.float32)
         self.render_mode = render_mode

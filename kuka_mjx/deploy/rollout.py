@@ -124,7 +124,7 @@ class Episode:
 
 
 def _label(env: MujocoReach) -> str:
-    return f"robot {env.robot} ({'clean' if env.kind == 'clean' else f'{env.kind} {env.magnitude:g}'})"
+    return f"robot {env.robot} ({env.label})"
 
 
 def run_episode(
@@ -227,11 +227,12 @@ def run(args: argparse.Namespace) -> list[list[Episode]]:
     scenario = args.scenario or run_config.get("scenario") or trained_on.get("scenario") or "base"
     robots = args.robots or run_config.get("robots") or pert.DEFAULT_ROBOTS
     magnitude = args.magnitude if args.magnitude is not None else run_config.get("magnitude")
+    magnitudes = run_config.get("magnitudes") or pert.DEFAULT_MAGNITUDES  # "paper" before the field existed
     robot = robots - 1 if args.robot is None else args.robot
     try:
-        pert.scenario(scenario, robots, magnitude)
+        pert.scenario(scenario, robots, magnitude, magnitudes)
         chosen = [0, robot] if args.grid else [robot]
-        envs = [mujoco_reach.MujocoReach(config, scenario, r, magnitude, robots) for r in chosen]
+        envs = [mujoco_reach.MujocoReach(config, scenario, r, magnitude, robots, magnitudes=magnitudes) for r in chosen]
     except ValueError as e:
         raise RolloutError(f"{e}; pass --scenario, --robots or --robot to fix it") from e
 

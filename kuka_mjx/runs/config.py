@@ -30,6 +30,9 @@ class TrainConfig:
     scenario: str = "IV25"
     robots: int = 30
     magnitude: float | None = None
+    # Named default magnitudes (perturbations.MAGNITUDE_SETS): "paper" (its text) or "code" (its
+    # released code). Absent from config.json files written before it: "paper", what they ran.
+    magnitudes: str = pert.DEFAULT_MAGNITUDES
     seed: int = 0
     total_steps: int = 4_000_000
     eval_every: int = 400_000  # env steps
@@ -79,11 +82,12 @@ class TrainConfig:
         return max(1, min(self.num_updates, round(self.eval_every / self.steps_per_update)))
 
     def make_scenario(self) -> pert.Scenario:
-        return pert.scenario(self.scenario, self.robots, self.magnitude)
+        return pert.scenario(self.scenario, self.robots, self.magnitude, self.magnitudes)
 
     def static_key(self) -> TrainConfig:
-        """What must agree for runs to share one compiled program: all but seed and scenario."""
-        return dataclasses.replace(self, scenario="base", magnitude=None, seed=0)
+        """What must agree for runs to share one compiled program: all but seed and scenario (its
+        perturbations, magnitudes included, are data)."""
+        return dataclasses.replace(self, scenario="base", magnitude=None, magnitudes=pert.DEFAULT_MAGNITUDES, seed=0)
 
 
 _TOP = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "ppo"))

@@ -35,8 +35,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="number of robots sharing the policy (default 30)"
     )
     p.add_argument(
-        "--magnitude", type=cli.magnitude, help="perturbation magnitude in metres (default 0.005; -large 0.015)"
+        "--magnitude",
+        type=cli.magnitude,
+        help="every perturbed robot's magnitude, in its kind's unit (m, rad, a fraction or control steps: "
+        "--describe shows them); default: the --magnitudes set's",
     )
+    cli.add_magnitudes_option(p)
     p.add_argument(
         "--action-mode",
         choices=ACTION_MODES,
@@ -72,6 +76,7 @@ _OPTION_FIELDS = {
     "steps": "total_steps",
     "robots": "robots",
     "magnitude": "magnitude",
+    "magnitudes": "magnitudes",
     "action_mode": "action_mode",
     "eval_every": "eval_every",
     "eval_episodes": "eval_episodes",
@@ -93,7 +98,7 @@ def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
         value = getattr(args, opt)
         if field == "magnitude" and value is not None and saved.magnitude is None:
             # The run used its scenario's default magnitude: a --magnitude giving the same robots matches.
-            if pert.scenario(saved.scenario, saved.robots, value) == saved.make_scenario():
+            if pert.scenario(saved.scenario, saved.robots, value, saved.magnitudes) == saved.make_scenario():
                 continue
         if value is not None and value != saved.get(field):
             flag = "--" + opt.replace("_", "-")

@@ -41,7 +41,7 @@ from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
 from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, lock_runs, remove_run_files
 
-RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9-]+)-s(?P<seed>[0-9]+)$")
+RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
 # What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
 REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png)$")
 BACKENDS = ("local", "ray")
@@ -443,6 +443,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="episode time limit in control steps (default 1200)",
     )
     cli.add_arm_options(p)
+    cli.add_magnitudes_option(p)
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument(
         "--eval-episodes",
@@ -488,6 +489,7 @@ _OPTION_FIELDS = {
     "max_episode_steps": "max_episode_steps",
     "arm": "arm",
     "joint_speed": "max_joint_speed",
+    "magnitudes": "magnitudes",
     "eval_every": "eval_every",
     "eval_episodes": "eval_episodes",
 }
