@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,10 @@ def seed_successes(evaluations: Path, group: str = "all") -> tuple[list[str], np
 
 def summary(successes: np.ndarray, seed: int = 0) -> dict[str, float]:
     """Mean, its 95 % bootstrap interval over seeds, interquartile mean and minimum."""
-    ci = stats.bootstrap((successes,), np.mean, confidence_level=0.95, method="BCa", random_state=seed)
+    with warnings.catch_warnings():  # all seeds equal: BCa is undefined (handled below), not news
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        ci = stats.bootstrap((successes,), np.mean, confidence_level=0.95, method="BCa", random_state=seed)
     low, high = ci.confidence_interval
     if not np.isfinite(low):  # BCa is undefined when every seed has the same value
         low = high = float(successes.mean())

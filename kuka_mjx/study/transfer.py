@@ -150,7 +150,7 @@ def plot(state: dict[str, Any], out: Path) -> None:
     ax.set(xlabel="deployed with every robot under", ylabel="trained under")
     fig.colorbar(image, ax=ax, label="success (mean over seeds)")
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    fig.savefig(out, dpi=110, bbox_inches="tight")  # the colour bar's label stays inside
     plt.close(fig)
 
 
