@@ -9,8 +9,11 @@ value) or TypeError (wrong type), with the message the command line prints.
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
+import types
+import typing
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -29,6 +32,9 @@ MAX_SEED = 2**32 - 1
 MAX_EPISODES = 1000
 # 100,000 control steps per episode: 83x the task's 1200-step limit.
 MAX_EPISODE_STEPS = 100_000
+# 240 physics steps per control step: one second of the 240 Hz simulation per action (the
+# task uses 1); a loop count, so a damaged policy.json cannot make a rollout run for ever.
+MAX_ACTION_REPEAT = 240
 # Perturbations are in metres (observation offsets, commanded displacement errors): 1 m is
 # more than the iiwa's 0.8 m reach, so a larger error is no longer a sensing/actuation error
 # of this arm (and 3e38 overflows float32 to inf).
@@ -73,6 +79,65 @@ def name(flag: str, value: Any) -> str:
     if not value or not value.isascii() or not value.isprintable() or value != value.strip() or " " in value:
         raise ValueError(f"{flag} {value!r} is not a valid name (ASCII letters, digits and '-' only)")
     return value
+
+
+@functools.cache
+def declared_types(*classes: type) -> dict[str, Any]:
+    """Field name -> declared type (annotations resolved: Literal choices, unions, tuples)."""
+    hints: dict[str, Any] = {}
+    for cls in classes:
+        hints.update(typing.get_type_hints(cls))
+    return hints
+
+
+def conforms(value: Any, hint: Any) -> bool:
+    """Does a value read from a file (JSON) have the declared type `hint`? A bool is no int
+    here and a float must be finite; a kind of type not handled refuses rather than passes."""
+    origin, args = typing.get_origin(hint), typing.get_args(hint)
+    if hint is bool:
+        return isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if hint is float:
+        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    if hint is str:
+        return isinstance(value, str)
+    if hint is type(None):
+        return value is None
+    if origin is typing.Literal:
+        return isinstance(value, str) and value in args
+    if origin in (typing.Union, types.UnionType):
+        return any(conforms(value, a) for a in args)
+    if origin is tuple and isinstance(value, tuple):
+        if len(args) == 2 and args[1] is Ellipsis:
+            return all(conforms(v, args[0]) for v in value)
+        return len(value) == len(args) and all(conforms(v, a) for v, a in zip(value, args))
+    return False
+
+
+def describe(hint: Any) -> str:
+    origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        return "one of " + ", ".join(map(repr, typing.get_args(hint)))
+    return hint.__name__ if origin is None else str(hint)
+
+
+def check_types(fields: dict[str, Any], hints: dict[str, Any]) -> None:
+    """Every entry of `fields` has its declared type in `hints`; a TypeError naming the first that has not."""
+    for k, v in fields.items():
+        if not conforms(v, hints[k]):
+            shown = repr(v) if len(repr(v)) <= 60 else repr(v)[:57] + "..."
+            raise TypeError(f"field {k!r} is {shown}, expected {describe(hints[k])}")
+
+
+def check_task(fields: dict[str, Any]) -> None:
+    """Fields of a task config (ReachConfig's, by name) of their declared types, and its loop
+    counts bounded: a damaged policy.json must not make a rollout run for ever."""
+    from kuka_mjx.envs.reach import ReachConfig
+
+    check_types(fields, declared_types(ReachConfig))
+    whole("max_episode_steps", fields.get("max_episode_steps", 1), 1, MAX_EPISODE_STEPS)
+    whole("action_repeat", fields.get("action_repeat", 1), 1, MAX_ACTION_REPEAT)
 
 
 def check_config(config: TrainConfig) -> None:

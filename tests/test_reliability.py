@@ -14,6 +14,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +42,23 @@ def run_main(main, argv: list[str]) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
+def run_main_fd(main, argv: list[str]) -> tuple[int, str, str]:
+    """run_main, with what reaches file descriptor 2 directly (a library's logging handler or
+    C++ thread holds the real stderr) added to stderr: the one-line promise is about all of it."""
+    with tempfile.TemporaryFile() as f:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(f.fileno(), 2)
+        try:
+            code, out, err = run_main(main, argv)
+        finally:
+            sys.__stderr__.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+        f.seek(0)
+        return code, out, f.read().decode(errors="replace") + err
+
+
 def snapshot(path: Path) -> dict[str, bytes]:
     """Every file's bytes, but the lock file's: each process that takes the lock writes its pid there."""
     files = (p for p in sorted(path.rglob("*")) if p.is_file() and p.name != rundir.LOCK_NAME)
@@ -52,7 +70,11 @@ def resumable(tiny_run, tmp_path) -> Path:
     """The tiny run as if killed after its last evaluation row but before that checkpoint:
     metrics.csv has 3 rows, the newest complete checkpoint is at update 4 (2 rows)."""
     src, _ = tiny_run
-    run = tmp_path / "run"
+    return cut_before_last_checkpoint(src, tmp_path / "run")
+
+
+def cut_before_last_checkpoint(src: Path, run: Path) -> Path:
+    """A copy of the finished run `src` at `run`, as the `resumable` fixture describes."""
     shutil.copytree(src, run)
     last = max(int(d.name) for d in (run / "checkpoints").iterdir() if d.name.isdigit())
     shutil.rmtree(run / "checkpoints" / str(last))

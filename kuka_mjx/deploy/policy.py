@@ -94,8 +94,10 @@ def load(path: str | Path) -> Policy:
         if meta.get("format") != FORMAT:
             raise ValueError(f"format {meta.get('format')!r}, expected {FORMAT!r}")
         policy = Policy(weights, meta)
-        policy(np.zeros(policy.observation_size, np.float32))
         bad = sorted(k for k, w in weights.items() if not np.isfinite(w).all())
+        positive_std = bool((policy.std > 0).all())  # a normaliser's is: a zero one gives NaN actions
+        with np.errstate(all="ignore"):  # a warning would be a second line of the one-line error
+            policy(np.zeros(policy.observation_size, np.float32))
         sizes_match = (
             policy.head[0].shape[1] == policy.action_size and policy.layers[0][0].shape[0] == policy.observation_size
         )
@@ -107,6 +109,8 @@ def load(path: str | Path) -> Policy:
         raise PolicyError(
             f"policy in {path} has non-finite (NaN/inf) weights ({', '.join(bad)}): its training diverged"
         )
+    if not positive_std:
+        raise PolicyError(f"corrupt policy in {path}: obs_std is not positive; re-export it from its run directory")
     if not sizes_match:
         raise PolicyError(f"policy in {path} has weights that do not match its declared sizes")
     return policy

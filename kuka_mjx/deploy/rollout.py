@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kuka_mjx import cli
+from kuka_mjx import cli, validate
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
 
@@ -54,11 +54,19 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
     if not path.is_file():
         return {}
     try:
-        config = json.loads(path.read_text())["config"]
+        doc = json.loads(path.read_text())
+        config = doc.get("config") if isinstance(doc, dict) else None
         if not isinstance(config, dict):
-            raise TypeError("'config' is not an object")
+            raise TypeError("its 'config' is not an object")
+        # The three settings a rollout takes from the run, checked as the options are.
+        if "scenario" in config:
+            validate.name("scenario", config["scenario"])
+        if "robots" in config:
+            validate.whole("robots", config["robots"], 1, validate.MAX_ROBOTS)
+        if config.get("magnitude") is not None:
+            validate.real("magnitude", config["magnitude"], 0.0, validate.MAX_MAGNITUDE)
         return config
-    except (OSError, ValueError, KeyError, TypeError) as e:
+    except (OSError, ValueError, TypeError) as e:  # ValueError covers bad JSON and bad UTF-8
         raise RolloutError(f"{path} is corrupt ({e}); fix it or remove it to use the policy's own settings") from e
 
 
@@ -69,10 +77,14 @@ def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachCo
     # config.json nests the task's config under "env" (flat before issue 15)
     run_env = run_config.get("env") if isinstance(run_config.get("env"), dict) else run_config
     env = policy.meta.get("env") or {"action_mode": run_env.get("action_mode", "full")}
-    fields = {f.name for f in dataclasses.fields(ReachConfig)}
+    if not isinstance(env, dict):
+        raise RolloutError("policy.json 'env' is not a task config (not an object); re-export the policy")
+    names = {f.name for f in dataclasses.fields(ReachConfig)}
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in env.items() if k in names}
     try:
-        config = ReachConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in env.items() if k in fields})
-    except TypeError as e:
+        validate.check_task(fields)
+        config = ReachConfig(**fields)
+    except (TypeError, ValueError) as e:
         raise RolloutError(f"policy.json 'env' is not a task config ({e}); re-export the policy") from e
     if config.action_mode not in ACTION_MODES:
         raise RolloutError(f"policy.json has unknown action_mode {config.action_mode!r}; re-export the policy")

@@ -6,8 +6,11 @@ checkpoint from one cut off (no digest: the previous one is used) or damaged lat
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +18,8 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
+from kuka_mjx import validate
+from kuka_mjx.agents.ppo.networks import ACTIVATIONS
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 
@@ -25,15 +30,37 @@ def load_resumable(run_dir: Path) -> TrainConfig:
         raise RunError(f"{run_dir} is not a run directory (no config.json)")
     try:
         config = config_from_json(run_dir)
-    except (ValueError, TypeError, KeyError) as e:
-        raise RunError(f"{run_dir}/config.json is corrupt: {e}") from e
+        validate.check_config(config)  # the bounds every option has: robots=10**12 would not fit in memory
+        for field, choices in (("activation", ACTIVATIONS), ("advantage_normalization", ("batch", "robot"))):
+            if config.get(field) not in choices:  # as networks / PPO.__init__ require
+                raise ValueError(f"field {field!r} is {config.get(field)!r}, expected one of {', '.join(choices)}")
+    except (OSError, ValueError, TypeError, KeyError) as e:  # ValueError covers bad JSON and bad UTF-8
+        raise RunError(f"{run_dir / 'config.json'} is corrupt ({e}); it cannot be resumed or evaluated") from e
     verified_step(run_dir)
     return config
 
 
 def manager(run_dir: Path) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=2, create=True, enable_async_checkpointing=False)
-    return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+    # Orbax reads every step's metadata here and logs (absl, ERROR) one it cannot parse, then
+    # carries on: the step used is checked against its digest, and a failure is one RunError
+    # line, which such a log on stderr would turn into several.
+    with _quiet("absl"):
+        return ocp.CheckpointManager((run_dir / "checkpoints").absolute(), options=options)
+
+
+@contextlib.contextmanager
+def _quiet(*loggers: str) -> Iterator[None]:
+    """Orbax reports through absl (and asyncio, for its failed writes' futures) on stderr; every
+    failure it reports reaches us as an exception, which a command turns into its one line."""
+    held = [(logging.getLogger(n), logging.getLogger(n).level) for n in loggers]
+    for logger, _ in held:
+        logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for logger, level in held:
+            logger.setLevel(level)
 
 
 def _digest(step_dir: Path) -> dict[str, str]:
@@ -81,7 +108,11 @@ def verified_step(run_dir: Path, mgr: ocp.CheckpointManager | None = None) -> in
         except (OSError, ValueError) as e:  # ValueError covers bad JSON and bad UTF-8
             reason = type(e).__name__
             raise RunError(f"{record} is corrupt ({reason}); delete it to resume from an older checkpoint") from e
-        if saved != _digest(folder / str(step)):
+        try:
+            files = _digest(folder / str(step))
+        except OSError as e:
+            raise RunError(f"checkpoint {step} in {run_dir} cannot be read ({e.strerror}: {e.filename})") from e
+        if saved != files:
             raise RunError(
                 f"checkpoint {step} in {run_dir} is corrupt (its files changed since it was saved); "
                 f"delete {run_dir / 'checkpoints' / str(step)} to resume from an older one"

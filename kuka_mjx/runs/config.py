@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import functools
 import importlib.metadata
 import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx import validate
 from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig
 
@@ -160,10 +162,29 @@ def config_to_json(config: TrainConfig) -> dict[str, Any]:
 
 
 def config_from_json(path: Path) -> TrainConfig:
-    """The run's config.json: nested (env, ppo) as written now, or flat as before issue 15."""
-    raw = json.loads((path / "config.json").read_text())["config"]
-    flat = {**raw, **raw.get("env", {}), **raw.get("ppo", {})} if isinstance(raw.get("env"), dict) else raw
-    return TrainConfig.of(**{k: tuple(v) if isinstance(v, list) else v for k, v in flat.items() if k in _PART})
+    """The run's config.json: nested (env, ppo) as written now, or flat as before issue 15.
+
+    Every field must have its declared type (TypeError naming it otherwise): a damaged file
+    must not reach the algorithm as, say, robots="x" or a dict of layer sizes.
+    """
+    doc = json.loads((path / "config.json").read_text())
+    raw = doc.get("config") if isinstance(doc, dict) else None
+    if not isinstance(raw, dict):
+        raise TypeError("its 'config' is not an object")
+    parts = [raw, raw.get("env", {}), raw.get("ppo", {})]  # a flat config has neither
+    if not all(isinstance(part, dict) for part in parts):
+        raise TypeError("its 'env' or 'ppo' is not an object")
+    flat = {k: v for part in parts for k, v in part.items() if k in _PART}
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in flat.items()}
+    validate.check_types(fields, _field_types())
+    return TrainConfig.of(**fields)
+
+
+@functools.cache
+def _field_types() -> dict[str, Any]:
+    """Each flat field's declared type (Literal choices included)."""
+    hints = validate.declared_types(TrainConfig, ReachConfig, PPOConfig)
+    return {name: hints[name] for name in _PART}
 
 
 def is_complete(run_dir: Path) -> bool:
