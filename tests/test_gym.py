@@ -47,3 +47,23 @@ def test_reaching_terminates_and_modes_set_action_space():
     env.reset(seed=1, options={"block_pos": tip - np.array([0.0, 0.0, 0.031]), "block_yaw": 0.0})
     _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
     assert terminated and not truncated and info["success"] and reward > 990.0
+
+
+@pytest.mark.parametrize("arm", ["kinematic", "dynamic"])
+def test_nan_action_is_a_value_error_and_inf_is_clipped(arm, tmp_path, monkeypatch):
+    """Issue 14: a NaN action used to be accepted (NaN observations on the kinematic arm; on the
+    dynamic arm MuJoCo reset the state and wrote MUJOCO_LOG.TXT into the working directory)."""
+    monkeypatch.chdir(tmp_path)
+    env = kuka_gym.KukaReachEnv(config=ReachConfig(arm=arm))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action must not be NaN"):
+        env.step(np.array([np.nan, 0.0, 0.0, 0.0], np.float32))
+    with pytest.raises(ValueError, match=r"action must have shape \(4,\)"):
+        env.step(np.zeros(3))
+    clipped, _, _, _, _ = env.step(np.array([np.inf, -np.inf, 1e300, 0.0]))
+    env.reset(seed=0)
+    edge, _, _, _, _ = env.step(np.array([1.0, -1.0, 1.0, 0.0]))
+    assert np.array_equal(clipped, edge)
+    with pytest.raises(ValueError, match="block_pos must be finite"):
+        env.reset(options={"block_pos": (np.nan, 0.0, 0.0)})
+    assert list(tmp_path.iterdir()) == []

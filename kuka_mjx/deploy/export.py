@@ -12,7 +12,9 @@ extra `[deploy]` (onnx; onnxruntime to run it).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -79,8 +81,9 @@ def to_onnx(policy: policy_io.Policy) -> Any:
     return model
 
 
-def export_onnx(run_dir: Path, out: Path) -> Path:
-    """Write RUN_DIR's exported policy to `out` as ONNX; ExportError on bad input."""
+def export_onnx(run_dir: Path, out: Path, overwrite: bool = False) -> Path:
+    """Write RUN_DIR's exported policy to `out` as ONNX (a new file unless `overwrite`: a typo
+    must not replace, say, the run's config.json); ExportError on bad input."""
     try:
         import onnx
     except ImportError as e:
@@ -91,21 +94,28 @@ def export_onnx(run_dir: Path, out: Path) -> Path:
         raise ExportError(str(e)) from e
     if out.is_dir() or not out.parent.is_dir():
         raise ExportError(f"cannot write {out}: pass a file name in an existing directory to --onnx")
+    if out.exists() and not overwrite:
+        raise ExportError(f"--onnx {out} already exists; pass --force to replace it, or another file name")
     model = to_onnx(policy)
-    try:
-        onnx.save(model, str(out))
+    tmp = out.with_name(out.name + ".tmp")
+    try:  # written whole, then renamed: a full disk never leaves half a model under `out`
+        onnx.save(model, str(tmp))
+        os.replace(tmp, out)
     except OSError as e:
-        raise ExportError(f"cannot write {out} ({e.strerror}); pass a writable --onnx path") from e
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise ExportError(f"cannot write {out} ({e.strerror or e}); pass a writable --onnx path") from e
     return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = cli.Parser(prog="python -m kuka_mjx.export", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path, help="a training run directory (or its policy/ directory)")
-    p.add_argument("--onnx", type=Path, required=True, help="where to write the ONNX model")
+    p.add_argument("--onnx", type=Path, required=True, help="where to write the ONNX model (a new file)")
+    p.add_argument("--force", action="store_true", help="let --onnx replace an existing file")
     args = p.parse_args(argv)
     try:
-        out = export_onnx(args.run_dir, args.onnx)
+        out = export_onnx(args.run_dir, args.onnx, overwrite=args.force)
     except ExportError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ is set or mujoco was imported first.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium
@@ -23,6 +24,7 @@ from kuka_mjx.deploy.render import default_gl_backend
 default_gl_backend()  # before mujoco's first import binds a GL backend: rgb_array renders headless
 
 from kuka_mjx import perturbations as pert  # noqa: E402
+from kuka_mjx import validate  # noqa: E402
 from kuka_mjx.envs.mujoco_reach import MujocoReach  # noqa: E402
 from kuka_mjx.envs.reach import ReachConfig  # noqa: E402
 
@@ -48,6 +50,14 @@ class KukaReachEnv(gymnasium.Env):
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None")
+        if config is not None and not isinstance(config, ReachConfig):
+            raise TypeError(f"config must be a ReachConfig, got {type(config).__name__}")
+        if config is not None:
+            validate.check_task(dataclasses.asdict(config))
+        robots = validate.whole("robots", robots, 1, validate.MAX_ROBOTS)
+        validate.whole("robot", robot, 0, robots - 1)
+        width = validate.whole("width", width, 1, validate.MAX_FRAME)
+        height = validate.whole("height", height, 1, validate.MAX_FRAME)
         self.sim = MujocoReach(config, scenario, robot, magnitude, robots, magnitudes=magnitudes)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.sim.observation_size,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.sim.action_size,), np.float32)
@@ -57,13 +67,31 @@ class KukaReachEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """options may fix the block: {"block_pos": (x, y, z), "block_yaw": yaw}."""
+        if seed is not None:
+            validate.whole("seed", seed, 0, 2**128 - 1)  # NumPy's SeedSequence takes any non-negative int
+        options = {} if options is None else options
+        if not isinstance(options, dict):
+            raise TypeError(f"options must be a dict, got {type(options).__name__}")
+        unknown = sorted(map(str, set(options) - {"block_pos", "block_yaw"}))
+        if unknown:
+            raise ValueError(f"unknown reset options {', '.join(unknown)}; expected block_pos, block_yaw")
+        block_pos, block_yaw = options.get("block_pos"), options.get("block_yaw")
+        if block_pos is not None:
+            block_pos = _finite("block_pos", block_pos, (3,))
+        if block_yaw is not None:
+            block_yaw = float(_finite("block_yaw", block_yaw, ()))
         super().reset(seed=seed)
-        options = options or {}
-        obs = self.sim.reset(self.np_random, options.get("block_pos"), options.get("block_yaw"))
+        obs = self.sim.reset(self.np_random, block_pos, block_yaw)
         return obs.astype(np.float32), {"distance": self.sim.distance}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, _, info = self.sim.step(action)
+        """Actions outside [-1, 1] (inf included) are clipped, as the task does; NaN or a wrong
+        shape is a ValueError (a NaN command would be NaN joint targets, and MuJoCo would log
+        a warning to MUJOCO_LOG.TXT in the working directory)."""
+        a = _array("action", action, (self.sim.action_size,))
+        if np.isnan(a).any():
+            raise ValueError(f"action must not be NaN, got {a.tolist()}")
+        obs, reward, _, info = self.sim.step(np.clip(a, -1.0, 1.0))
         return obs.astype(np.float32), reward, info["success"], info["truncated"], info
 
     def render(self) -> np.ndarray | None:
@@ -77,6 +105,24 @@ class KukaReachEnv(gymnasium.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def _array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """`value` as float64 numbers of `shape`; a ValueError naming `name` otherwise."""
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numbers of shape {shape}, got {value!r:.80}") from None
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
+
+
+def _finite(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    a = _array(name, value, shape)
+    if not np.isfinite(a).all():
+        raise ValueError(f"{name} must be finite, got {a.tolist()}")
+    return a
 
 
 if ENV_ID not in gymnasium.registry:

@@ -192,30 +192,60 @@ def _video_frames(episodes: list[Episode]) -> list[np.ndarray]:
     return [np.concatenate([ep.frames[min(i, len(ep.frames) - 1)] for ep in episodes], axis=1) for i in range(n)]
 
 
+def frame_size(text: str) -> tuple[int, int]:
+    """argparse type: WIDTHxHEIGHT in pixels, each in [1, MAX_FRAME] (0x0 is no frame at all)."""
+    parts = text.lower().split("x")
+    try:
+        width, height = (cli.integer(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must look like 480x360, got {text!r}") from None
+    if not (1 <= width <= validate.MAX_FRAME and 1 <= height <= validate.MAX_FRAME):
+        raise argparse.ArgumentTypeError(f"width and height must be in [1, {validate.MAX_FRAME}] pixels, got {text!r}")
+    return width, height
+
+
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p = cli.Parser(prog="python -m kuka_mjx.rollout", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path, help="a training run directory (or a policy/ directory)")
-    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=3)
     p.add_argument("--video", type=Path, default=None, help="write an mp4 of the episodes here")
     p.add_argument("--scenario", default=None, help="default: the run's scenario, else base")
-    p.add_argument("--robots", type=int, default=None, help="robots in the scenario (default: the run's, else 30)")
-    p.add_argument("--magnitude", type=float, default=None, help="perturbation magnitude (default: the run's)")
-    p.add_argument("--robot", type=int, default=None, help="robot index (default: the last, perturbed if any)")
+    p.add_argument(
+        "--robots",
+        type=cli.bounded(1, validate.MAX_ROBOTS),
+        default=None,
+        help="robots in the scenario (default: the run's, else 30)",
+    )
+    p.add_argument("--magnitude", type=cli.magnitude, default=None, help="perturbation magnitude (default: the run's)")
+    p.add_argument(
+        "--robot",
+        type=cli.bounded(0, validate.MAX_ROBOTS - 1),
+        default=None,
+        help="robot index (default: the last, perturbed if any)",
+    )
     p.add_argument("--grid", action="store_true", help="show clean robot 0 and the chosen robot side by side")
-    p.add_argument("--seed", type=int, default=0, help="block poses and noise of episode i come from (seed, i)")
-    p.add_argument("--max-steps", type=int, default=None, help="cap episode length (default: the task's limit)")
-    p.add_argument("--every", type=int, default=DEFAULT_EVERY, help="render every k-th step (8: real-time 30 fps)")
-    p.add_argument("--size", default="480x360", help="frame WIDTHxHEIGHT per robot")
+    p.add_argument(
+        "--seed",
+        type=cli.bounded(0, validate.MAX_SEED),
+        default=0,
+        help="block poses and noise of episode i come from (seed, i)",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
+        default=None,
+        help="cap episode length (default: the task's limit)",
+    )
+    p.add_argument(
+        "--every",
+        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
+        default=DEFAULT_EVERY,
+        help="render every k-th step (8: real-time 30 fps)",
+    )
+    p.add_argument("--size", type=frame_size, default=(480, 360), help="frame WIDTHxHEIGHT per robot (default 480x360)")
     p.add_argument("--camera", default="orbit", choices=CAMERAS)
     args = p.parse_args(argv)
-    for name in ("episodes", "every", "max_steps", "robots"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
-    try:
-        args.width, args.height = (int(v) for v in args.size.lower().split("x"))
-    except ValueError:
-        p.error(f"--size must look like 480x360, got {args.size!r}")
+    args.width, args.height = args.size
     return args
 
 

@@ -23,7 +23,6 @@ measured in one run count.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import datetime
@@ -51,10 +50,12 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.reach import ASSET, ReachConfig, ReachEnv, ik_joint_step, load_model, rate_limit
 from kuka_mjx.envs.wrappers import training_env
-from kuka_mjx.runs.config import TrainConfig, make_algo
+from kuka_mjx.runs.config import RunError, TrainConfig, make_algo
+from kuka_mjx.runs.rundir import check_writable_dir, check_writable_file, write_atomic
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "numpy", "pybullet", "gym")
 # Targets of the foundation issue, at 1024 robots.
@@ -62,6 +63,7 @@ TARGET_VS_PYBULLET = 30.0
 TARGET_VS_CMUJOCO = 0.40
 SKIPPED_PYBULLET = "skipped (install .[compare])"
 SKIPPED_PPO = "skipped (not in this plan)"
+OUTPUTS = ("bench.json", "bench.md")  # what --out receives
 
 
 @dataclasses.dataclass(frozen=True)
@@ -801,17 +803,30 @@ def to_markdown(r: dict[str, Any]) -> str:
 
 def write(result: dict[str, Any], out: Path) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
-    json_path, md_path = out / "bench.json", out / "bench.md"
-    json_path.write_text(json.dumps(result, indent=2) + "\n")
-    md_path.write_text(to_markdown(result))
+    json_path, md_path = (out / name for name in OUTPUTS)
+    write_atomic(json_path, json.dumps(result, indent=2) + "\n")
+    write_atomic(md_path, to_markdown(result))
     return json_path, md_path
 
 
+def check_out(out: Path) -> None:
+    """`out` can hold bench.json and bench.md (replacing an earlier run's): a RunError otherwise,
+    before minutes of measurements."""
+    check_writable_dir(out, "--out")
+    if out.is_dir():
+        for name in OUTPUTS:
+            check_writable_file(out / name, "--out", overwrite=True)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = cli.Parser(prog="python -m kuka_mjx.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench_results"), help="folder for bench.json and bench.md")
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (a smoke test)")
     args = parser.parse_args(argv)
+    try:
+        check_out(args.out)
+    except RunError as e:
+        parser.error(str(e))
     plan = Plan.quick() if args.quick else Plan()
     result = run(plan, log=lambda s: print(s, file=sys.stderr, flush=True))
     json_path, md_path = write(result, args.out)
