@@ -7,6 +7,7 @@ one update each on the already-compiled program.
 from __future__ import annotations
 
 import contextlib
+import errno
 import io
 import math
 import os
@@ -362,3 +363,142 @@ def test_magnitude_bound_is_documented_and_enforced():
     pert.scenario("IV25", 30, validate.MAX_MAGNITUDE)
     with pytest.raises(ValueError, match=r"magnitude must be a finite number in \[0, 1\]"):
         pert.scenario("IV25", 30, 3e38)
+
+
+# -- 6: the file system fails ----------------------------------------------------------------
+
+
+def _mount(*args: str) -> bool:
+    """mount(8) as root; False where this machine does not allow it (not root, no CAP_SYS_ADMIN)."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        return False
+    return subprocess.run(["mount", *args], capture_output=True).returncode == 0
+
+
+@contextlib.contextmanager
+def read_only(path: Path):
+    """`path` read-only: a read-only bind mount as root (root writes through permission bits),
+    else every directory in it chmod a-w."""
+    if _mount("--bind", str(path), str(path)):
+        try:
+            if not _mount("-o", "remount,ro,bind", str(path)):
+                pytest.skip("cannot remount a bind mount read-only here")
+            yield
+        finally:
+            subprocess.run(["umount", str(path)], check=True)
+        return
+    dirs = [path, *(p for p in path.rglob("*") if p.is_dir())]
+    for d in dirs:
+        d.chmod(0o555)
+    try:
+        yield
+    finally:
+        for d in dirs:
+            d.chmod(0o755)
+
+
+def test_read_only_run_directory_at_resume_is_one_line_and_changes_nothing(resumable):
+    before = snapshot(resumable)
+    with read_only(resumable):
+        code, _, err = run_main(train.main, ["--resume", str(resumable)])
+    assert code == 2 and err.count("\n") == 1 and f"--resume {resumable} is read-only" in err, err
+    assert snapshot(resumable) == before
+
+
+@contextlib.contextmanager
+def small_disk(path: Path, size: str):
+    """A tmpfs of `size` at `path` (True), or a plain directory where mounting is not allowed (False)."""
+    path.mkdir()
+    if not _mount("-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)):
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        subprocess.run(["umount", str(path)], check=True)
+
+
+def test_disk_full_during_a_checkpoint_keeps_the_newest_complete_one_resumable(tiny_run, tmp_path, monkeypatch):
+    """As root: a 2 MB tmpfs holding the run cut back before its last checkpoint, filled up to
+    40 kB free, so that the resume trains its last update and then runs out of space in that
+    update's checkpoint (orbax raises tensorstore's RESOURCE_EXHAUSTED, its threads print
+    tracebacks). Where mounting is not allowed, orbax's save raises that error instead."""
+    src, _ = tiny_run
+    with small_disk(tmp_path / "disk", "2m") as mounted:
+        run = cut_before_last_checkpoint(src, tmp_path / "disk" / "run")
+        filler = tmp_path / "disk" / "filler"
+        if mounted:
+            free = os.statvfs(filler.parent)
+            filler.write_bytes(bytes(free.f_bavail * free.f_frsize - 40 * 1024))
+        else:
+            import orbax.checkpoint as ocp
+
+            def full(*args, **kwargs):
+                raise ValueError("RESOURCE_EXHAUSTED: Failed to write 36758 bytes: [os_error_code='28']")
+
+            monkeypatch.setattr(ocp.CheckpointManager, "save", full)
+        code, _, err = run_main_fd(train.main, ["--resume", str(run)])
+        assert code == 2 and err.count("\n") == 1, err
+        assert "No space left on device" in err and f"--resume {run}" in err, err
+        assert verified_step(run) == 4 and [p.name for p in (run / "checkpoints").iterdir()] == ["4"]
+        assert not (run / "final.json").exists()
+        filler.unlink(missing_ok=True)
+        monkeypatch.undo()
+        code, _, err = run_main(train.main, ["--resume", str(run)])
+        assert code == 0, err
+        assert (run / "metrics.csv").read_bytes() == (src / "metrics.csv").read_bytes()
+
+
+def test_bench_out_at_a_file_is_one_line_before_any_work(tmp_path, monkeypatch):
+    from kuka_mjx.tools import bench
+
+    monkeypatch.setattr(bench, "run", lambda *a, **k: pytest.fail("measured before --out was checked"))
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    (tmp_path / "old" / "bench.json").mkdir(parents=True)
+    cases = ((a_file, "is a file"), (a_file / "sub", "is under the file"), (tmp_path / "old", "is a directory"))
+    for out, message in cases:
+        code, _, err = run_main(bench.main, ["--out", str(out)])
+        assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert a_file.read_text() == "x"
+
+
+@pytest.mark.parametrize("size", ["0x0", "0x360", "480x0", "-1x5", "4097x10", "\u0665x\u0665", "480x360x1"])
+def test_rollout_frame_size_is_a_usage_error(exported_run, tmp_path, size):
+    from kuka_mjx.deploy import rollout
+
+    argv = [str(exported_run.path), "--size", size, "--video", str(tmp_path / "v.mp4")]
+    code, _, err = run_main(rollout.main, argv)
+    assert code == 2 and err.count("\n") == 1 and "argument --size" in err, err
+    assert "OpenGL" not in err and "OSMesa" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_never_replaces_a_file_without_force(exported_run, tmp_path):
+    from kuka_mjx.deploy import export
+
+    target = tmp_path / "config.json"
+    target.write_text("mine")
+    code, _, err = run_main(export.main, [str(exported_run.path), "--onnx", str(target)])
+    assert code == 2 and err.count("\n") == 1 and "already exists" in err, err
+    assert target.read_text() == "mine"
+    assert run_main(export.main, [str(exported_run.path), "--onnx", str(target), "--force"])[0] == 0
+    assert target.read_bytes() != b"mine" and not list(tmp_path.glob("*.tmp"))
+
+
+def test_a_failed_write_in_training_is_one_line_for_train_and_sweeps(tmp_path, monkeypatch):
+    """An OSError out of training (EIO, ENOSPC outside a checkpoint) used to be a traceback."""
+
+    def failing(configs, run_dirs, **kwargs):
+        Path(run_dirs[0]).mkdir(parents=True, exist_ok=True)
+        (Path(run_dirs[0]) / "config.json").write_text("{}")  # what a first write left
+        raise OSError(errno.EIO, "Input/output error", str(Path(run_dirs[0]) / "metrics.csv"))
+
+    monkeypatch.setattr(loop, "train_runs", failing)
+    run = tmp_path / "run"
+    code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(run)])
+    assert code == 2 and err.count("\n") == 1, err
+    assert f"cannot write {run / 'metrics.csv'} (Input/output error); nothing to resume" in err, err
+    assert not run.exists()  # nothing of it can be resumed: removed, as after an early Ctrl-C
+    code, _, err = run_main(sweep.main, _sweep_args(tmp_path / "results"))
+    assert code == 2 and err.count("\n") == 1 and "(Input/output error); fix it and rerun" in err, err

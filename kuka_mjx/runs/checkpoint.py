@@ -7,9 +7,18 @@ checkpoint from one cut off (no digest: the previous one is used) or damaged lat
 from __future__ import annotations
 
 import contextlib
+import errno
+import gc
 import hashlib
+import io
 import json
 import logging
+import os
+import re
+import shutil
+import sys
+import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -22,6 +31,7 @@ from kuka_mjx import validate
 from kuka_mjx.agents.ppo.networks import ACTIVATIONS
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
+from kuka_mjx.runs.rundir import write_atomic
 
 
 def load_resumable(run_dir: Path) -> TrainConfig:
@@ -63,6 +73,64 @@ def _quiet(*loggers: str) -> Iterator[None]:
             logger.setLevel(level)
 
 
+@contextlib.contextmanager
+def _held_stderr() -> Iterator[None]:
+    """Standard error (the file descriptor and sys.stderr) held while orbax writes: for a failed
+    write its tensorstore threads print tracebacks ("Event loop is closed") past any Python
+    handler. Replayed when the block succeeds; dropped, once they stop coming, when it fails
+    (its exception is the report)."""
+    sys.stderr.flush()
+    python = io.StringIO()
+    with tempfile.TemporaryFile() as held, contextlib.redirect_stderr(python) as _:
+        saved = os.dup(2)
+        os.dup2(held.fileno(), 2)
+
+        def size() -> int:
+            return os.fstat(held.fileno()).st_size + len(python.getvalue())
+
+        ok = False
+        try:
+            yield
+            ok = True
+        finally:
+            quiet_for, waited = 0.0, 0.0
+            while not ok and quiet_for < 0.5 and waited < 5.0:  # the failed writes' threads finish
+                before = size()
+                time.sleep(0.05)
+                waited += 0.05
+                quiet_for = quiet_for + 0.05 if size() == before else 0.0
+            if not ok:
+                gc.collect()  # orbax's failed futures log "exception was never retrieved" when collected
+            os.dup2(saved, 2)
+            os.close(saved)
+            if ok:
+                held.seek(0)
+                os.write(2, held.read())
+    if ok:
+        sys.stderr.write(python.getvalue())
+
+
+def save(mgr: ocp.CheckpointManager, run_dir: Path, step: int, tree: dict[str, Any]) -> None:
+    """Save `tree` as checkpoint `step`. A failed write (a full disk: orbax raises tensorstore's
+    ValueError "RESOURCE_EXHAUSTED ... os_error_code=28") is an OSError naming the checkpoint,
+    with orbax's temporary folder removed and nothing on stderr; the checkpoint before stays the
+    newest complete one (orbax renames a step into place only once it is whole, and its digest
+    comes after)."""
+    path = run_dir / "checkpoints" / str(step)
+    with _quiet("absl", "asyncio"), _held_stderr():
+        code = None
+        try:
+            mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
+            mgr.wait_until_finished()
+        except (OSError, ValueError) as e:
+            found = re.search(r"os_error_code='?([0-9]+)", str(e))
+            code = e.errno if isinstance(e, OSError) and e.errno else int(found[1]) if found else errno.EIO
+        if code is not None:  # raised outside the except clause: orbax's error and its futures can be collected
+            for tmp in path.parent.glob(f"{step}.orbax-checkpoint-tmp*"):
+                shutil.rmtree(tmp, ignore_errors=True)
+            raise OSError(code, os.strerror(code), str(path))
+
+
 def _digest(step_dir: Path) -> dict[str, str]:
     return {
         str(f.relative_to(step_dir)): hashlib.sha256(f.read_bytes()).hexdigest()
@@ -75,9 +143,7 @@ def write_digest(run_dir: Path, step: int, mgr: ocp.CheckpointManager) -> None:
     """Record the checkpoint's file hashes, so a damaged one is caught before orbax reads it."""
     folder = run_dir / "checkpoint_digests"
     folder.mkdir(exist_ok=True)
-    tmp = folder / f"{step}.json.tmp"
-    tmp.write_text(json.dumps(_digest(run_dir / "checkpoints" / str(step)), indent=1))
-    tmp.replace(folder / f"{step}.json")
+    write_atomic(folder / f"{step}.json", json.dumps(_digest(run_dir / "checkpoints" / str(step)), indent=1))
     kept = {f"{s}.json" for s in mgr.all_steps()}
     for old in folder.glob("*.json"):
         if old.name not in kept:  # its checkpoint was rotated out by max_to_keep

@@ -26,16 +26,15 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
-import orbax.checkpoint as ocp
 
 from kuka_mjx import validate
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.deploy import policy as policy_io
-from kuka_mjx.runs.checkpoint import index, manager, restore_newest, saveable, verified_step, write_digest
+from kuka_mjx.runs.checkpoint import index, manager, restore_newest, save, saveable, verified_step, write_digest
 from kuka_mjx.runs.config import RunError, TrainConfig, is_complete, make_algo
 from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
 from kuka_mjx.runs.plots import plot_curves
-from kuka_mjx.runs.rundir import check_new_run_dir, lock_runs, write_atomic
+from kuka_mjx.runs.rundir import check_new_run_dir, lock_runs, naming, write_atomic
 from kuka_mjx.stop import STOP
 
 
@@ -135,9 +134,8 @@ def _train_locked(
         for i, mgr in enumerate(managers):
             if mgr.latest_step() == int(ts.updates[i]):
                 continue
-            mgr.save(int(ts.updates[i]), args=ocp.args.StandardSave(saveable(index(ts, i))), force=True)
+            save(mgr, runs[i].path, int(ts.updates[i]), saveable(index(ts, i)))
         for r, mgr, step in zip(runs, managers, ts.updates):
-            mgr.wait_until_finished()
             write_digest(r.path, int(step), mgr)
 
     evals_done = len(runs[0].rows)
@@ -187,10 +185,12 @@ def _train_locked(
             "env": dataclasses.asdict(algo.env.config),
             "trained_on": {"scenario": r.config.scenario, "seed": r.config.seed, "env_steps": int(single.env_steps)},
         }
-        policy_io.export(
-            r.path / "policy", jax.device_get(single.params.policy), jax.device_get(single.normalizer), meta
-        )
-        plot_curves(r.path)
+        with naming(r.path / "policy"):
+            policy_io.export(
+                r.path / "policy", jax.device_get(single.params.policy), jax.device_get(single.normalizer), meta
+            )
+        with naming(r.path / "curves.png"):
+            plot_curves(r.path)
         final = {k: float(v) for k, v in r.rows[-1].items()}
         final["wall_s"] = wall_base + time.perf_counter() - t_start
         write_atomic(r.path / "final.json", json.dumps(final, indent=2) + "\n")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from kuka_mjx.runs.config import RunError, TrainConfig, config_to_json
-from kuka_mjx.runs.rundir import write_atomic
+from kuka_mjx.runs.rundir import naming, write_atomic
 
 GROUPS = ("all", "clean", "perturbed")
 
@@ -94,12 +94,13 @@ class RunFiles:
     def append(self, row: dict[str, Any], wall_s: float, steps_per_s: float) -> None:
         # Append-only: a crash mid-write leaves a last line without its newline, which
         # read_rows drops (that row's checkpoint was not written yet either).
-        with open(self.path / "metrics.csv", "a", newline="") as f:
+        with naming(self.path / "metrics.csv"), open(self.path / "metrics.csv", "a", newline="") as f:
             csv.DictWriter(f, fieldnames=METRIC_FIELDS, lineterminator="\n").writerow(row)
-        with open(self.path / "timing.csv", "a", newline="") as f:
+        with naming(self.path / "timing.csv"), open(self.path / "timing.csv", "a", newline="") as f:
             csv.writer(f, lineterminator="\n").writerow([row["env_steps"], f"{wall_s:.2f}", f"{steps_per_s:.0f}"])
         self.rows.append(row)
-        _tensorboard(self.path, row, skip={g for g, n in group_sizes(self.config).items() if n == 0})
+        with naming(self.path / "tb"):
+            _tensorboard(self.path, row, skip={g for g, n in group_sizes(self.config).items() if n == 0})
 
 
 def _tensorboard(path: Path, row: dict[str, Any], skip: set[str]) -> None:

@@ -35,13 +35,30 @@ RUN_LAYOUT = frozenset(
 )  # fmt: skip
 
 
+@contextlib.contextmanager
+def naming(path: Path) -> Iterator[None]:
+    """An OSError inside names `path` (a failed write() carries no file name: "No space left on device")."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is not None:
+            raise
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from e
+
+
 def write_atomic(path: Path, text: str) -> None:
-    """Replace `path` by `text`: written to a temporary file, fsynced, then renamed over it."""
+    """Replace `path` by `text`: written to a temporary file, fsynced, then renamed over it. A
+    failed write (a full disk) leaves `path` as it was and no temporary file, and names `path`."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
+    try:
+        with naming(path), open(tmp, "w", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+    except OSError:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
     # The rename itself reaches the disk only with the directory's entry.
     fd = os.open(path.parent, os.O_RDONLY)
@@ -77,6 +94,16 @@ def check_writable_file(path: Path, flag: str, overwrite: bool = False) -> None:
     if not path.parent.is_dir():
         raise RunError(f"cannot write {flag} {path}: {path.parent} is not a directory")
     check_writable_dir(path.parent, flag)
+
+
+def check_run_writable(run_dir: Path, flag: str) -> None:
+    """An existing run directory and the folders in it that a run writes can all be written
+    (a RunError otherwise, before any work): a read-only run must fail before training, not
+    at its first checkpoint."""
+    for d in (run_dir, *(run_dir / name for name in ("checkpoints", "checkpoint_digests", "tb", "policy"))):
+        if d.is_dir() and not os.access(d, os.W_OK | os.X_OK):
+            what = "is read-only" if d == run_dir else f"has a read-only {d.name}/"
+            raise RunError(f"{flag} {run_dir} {what}; a run directory must be writable to continue it")
 
 
 def is_empty_run_dir(run_dir: Path) -> bool:

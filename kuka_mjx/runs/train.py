@@ -12,6 +12,7 @@ kuka_mjx/runs/loop.py for the layout. The command is also installed as `kuka-tra
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from kuka_mjx import cli, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.reach import ACTION_MODES
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.runs.rundir import check_new_run_dir, check_writable_dir, remove_run_files
+from kuka_mjx.runs.rundir import check_new_run_dir, check_run_writable, check_writable_dir, remove_run_files
 from kuka_mjx.stop import STOP
 
 
@@ -111,7 +112,8 @@ def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """train.py: 0 done, 2 bad input or unusable run directory (one line on stderr), 130 interrupted."""
+    """train.py: 0 done, 2 bad input, an unusable run directory or a failed write (one line on
+    stderr), 130 interrupted."""
     with STOP:  # Ctrl-C / SIGTERM from here on is a request seen at the next safe point
         return _main(argv)
 
@@ -130,6 +132,8 @@ def _main(argv: list[str] | None) -> int:
             if run_io.is_complete(out) and not args.describe:
                 print(f"{out} is already complete (final.json); nothing to do")
                 return 0
+            if not args.describe:
+                check_run_writable(out, "--resume")
         else:
             config = build_config(args)
             if args.describe:
@@ -161,6 +165,18 @@ def _main(argv: list[str] | None) -> int:
         return 130
     except run_io.RunError as e:
         print(f"train.py: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a full disk or a failing device while training: one line, nothing half-made kept
+        where = f" {e.filename}" if e.filename else ""
+        if _resumable(out):
+            then = f"the newest complete checkpoint is kept; fix it and continue with: python train.py --resume {out}"
+        else:
+            if not existed:
+                with contextlib.suppress(OSError):
+                    remove_run_files(out)
+            then = "nothing to resume (start the run again)"
+        reason = e.strerror or " ".join(str(e).split()) or type(e).__name__
+        print(f"train.py: error: cannot write{where} ({reason}); {then}", file=sys.stderr)
         return 2
     print(
         f"done in {final['wall_s']:.0f}s: success {final['all_success']:.2f} "

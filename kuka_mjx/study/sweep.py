@@ -533,6 +533,12 @@ def main(argv: list[str] | None = None) -> int:
     except (SweepError, run_io.RunError) as e:
         print(f"sweeps.run: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a full disk or a failing device while training: one line, as train.py
+        where = f" {e.filename}" if e.filename else ""
+        reason = e.strerror or " ".join(str(e).split()) or type(e).__name__
+        print(f"sweeps.run: error: cannot write{where} ({reason}); fix it and rerun the same command "
+              "(complete runs are kept)", file=sys.stderr)  # fmt: skip
+        return 2
     except GroupFailed as e:
         print(f"sweeps.run: error: {e}", file=sys.stderr)
         return 1
