@@ -146,20 +146,48 @@ class Perturbation:
     def corrupt_displacement(self, dxyz: Array, rng: Rng) -> Array:
         return dxyz + self.act_offset + _uniform(rng, np.shape(dxyz), self.act_noise_low, self.act_noise_high)
 
-    def encoder_error(self, rng: Rng) -> Array:
-        """(7,) rad: believed minus true joint angles, this step (exactly 0 for a clean robot)."""
-        return self.enc_offset + _uniform(rng, np.shape(self.enc_offset), self.enc_noise_low, self.enc_noise_high)
+    def joint_errors(self, rng: Rng) -> tuple[Array, Array]:
+        """This step's (encoder error, gain factor), (7,) each: readings minus true joint angles (rad),
+        and how far each joint moves per commanded radian. Exactly 0 and 1 for a clean robot.
 
-    def gain_factor(self, rng: Rng) -> Array:
-        """(7,) how far each joint moves per commanded radian, this step (exactly 1 for a clean robot)."""
-        noise = _uniform(rng, np.shape(self.gain_offset), self.gain_noise_low, self.gain_noise_high)
-        return 1.0 + self.gain_offset + noise
+        One draw serves both (a clean step pays for one random draw, not two).
+        """
+        low = _stack([self.enc_noise_low, self.gain_noise_low], rng)
+        high = _stack([self.enc_noise_high, self.gain_noise_high], rng)
+        noise = _uniform(rng, np.shape(low), low, high)
+        return self.enc_offset + noise[0], 1.0 + self.gain_offset + noise[1]
+
+    def reset_encoder_error(self) -> Array:
+        """The readings' error at a reset: the middle of the EV range, no draw. (The auto-reset
+        resets every robot at every step, so a draw there would cost every step; 0 when clean.)"""
+        return self.enc_offset + 0.5 * (self.enc_noise_low + self.enc_noise_high)
+
+
+def in_use(perturbations: Perturbation) -> dict[str, jax.Array]:
+    """Which of issue 13's machinery any robot of `perturbations` (any leading axes) needs, as
+    scalar flags: "joint_noise" (EV/GV draws), "encoder" (EF/EV: the true fingertip differs
+    from the believed one), "delay" (DI/DO ring buffers).
+
+    The batched env branches on them (`lax.cond` on a flag of the whole batch, so one branch
+    runs): a batch of the paper's kinds pays for none of it, and when any robot needs one, every
+    robot runs it on its own data, zeros included. Same program, same numbers either way.
+    """
+    p = perturbations
+    return {
+        "joint_noise": jnp.any(p.enc_noise_high != p.enc_noise_low) | jnp.any(p.gain_noise_high != p.gain_noise_low),
+        "encoder": jnp.any(p.enc_offset != 0) | jnp.any(p.enc_noise_low != 0) | jnp.any(p.enc_noise_high != 0),
+        "delay": jnp.any(p.obs_delay != 0) | jnp.any(p.act_delay != 0),
+    }
 
 
 # The same errors serve the MJX task (jax arrays, a PRNG key) and the plain-MuJoCo env
 # (numpy leaves, a numpy Generator), so the formula lives here once.
 Array = jax.Array | np.ndarray
 Rng = jax.Array | np.random.Generator
+
+
+def _stack(arrays: list[Array], rng: Rng) -> Array:
+    return np.stack(arrays) if isinstance(rng, np.random.Generator) else jnp.stack(arrays)
 
 
 def _uniform(rng: Rng, shape: tuple[int, ...], low: Array, high: Array) -> Array:

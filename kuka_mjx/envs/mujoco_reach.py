@@ -170,7 +170,7 @@ class MujocoReach:
         self.block_yaw = float(yaw if block_yaw is None else block_yaw)
 
         # The arm is homed by its encoders: the readings at home, the true joints at home less the error.
-        self.encoder_error = self.perturbation.encoder_error(self.rng)
+        self.encoder_error = self.perturbation.reset_encoder_error()
         self.ctrl_read = self.home_qpos.copy()
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
@@ -198,7 +198,7 @@ class MujocoReach:
         self.target, target_yaw = advance_target(cfg, self.target, self.target_yaw, dxyz, dyaw, np)
         self.target_yaw = float(target_yaw)
         # Once per control step, as MJX: the readings after it carry `error_next`.
-        error_next, gain = p.encoder_error(self.rng), p.gain_factor(self.rng)
+        error_next, gain = p.joint_errors(self.rng)
         n = self.ids.nq_arm
         for i in range(cfg.action_repeat):
             q = d.qpos[:n].copy()  # the true angles

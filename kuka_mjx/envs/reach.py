@@ -156,12 +156,15 @@ class ReachEnv(Env):
         perturbation: pert.Perturbation,
         block_pos: jax.Array | None = None,
         block_yaw: jax.Array | None = None,
+        in_use: dict[str, jax.Array] | None = None,
     ) -> State:
         """A fresh episode of a robot carrying `perturbation` (it stays in the state).
 
         The block pose is drawn from `rng` unless given (`block_pos`, `block_yaw`: the draw is
-        made either way, so the rng stream does not depend on it).
+        made either way, so the rng stream does not depend on it). `in_use`: the batch's
+        `perturbations.in_use` flags (RobotBatch passes them); by default this robot's own.
         """
+        in_use = pert.in_use(perturbation) if in_use is None else in_use
         rng, k_block, k_obs = jax.random.split(rng, 3)
         drawn_pos, drawn_yaw = sample_block(self.config, k_block)
         block_pos = drawn_pos if block_pos is None else jnp.asarray(block_pos, jnp.float32)
@@ -178,27 +181,37 @@ class ReachEnv(Env):
             "steps": jnp.zeros((), jnp.int32),
             "truncation": jnp.zeros(()),
             # Encoders (EF/EV): readings minus true joint angles, for the readings in `data`.
-            "encoder_error": perturbation.encoder_error(jax.random.fold_in(k_obs, 1)),
+            "encoder_error": perturbation.reset_encoder_error(),
             # Latency (DI/DO): what was observed and commanded in the last MAX_DELAY + 1 steps.
             "obs_history": jnp.broadcast_to(obs, (pert.MAX_DELAY + 1, *obs.shape)),
             "action_history": jnp.zeros((pert.MAX_DELAY + 1, self.action_size)),
         }
-        metrics = {"distance": self._distance(data, info), "success": jnp.zeros(())}
+        metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """One control step: command -> IK -> physics -> observation, reward, done."""
+    def step(self, state: State, action: jax.Array, in_use: dict[str, jax.Array] | None = None) -> State:
+        """One control step: command -> IK -> physics -> observation, reward, done.
+
+        `in_use`: the batch's `perturbations.in_use` flags (RobotBatch passes them); by default
+        this robot's own.
+        """
         cfg, info = self.config, state.info
         p = info["perturbation"]
+        in_use = pert.in_use(p) if in_use is None else in_use
         rng, k_act, k_obs = jax.random.split(info["rng"], 3)
-        action, action_history = delay_line(info["action_history"], action, p.act_delay, info["steps"], jnp)
+        action, action_history = _maybe(
+            in_use["delay"],
+            lambda: delay_line(info["action_history"], action, p.act_delay, info["steps"], jnp),
+            (action, info["action_history"]),
+        )
         dxyz, dyaw = displacement(cfg, action, jnp)
         dxyz = p.corrupt_displacement(dxyz, k_act)
         target, target_yaw = advance_target(cfg, info["target"], info["target_yaw"], dxyz, dyaw, jnp)
         # Drawn once per control step (fold_in leaves the paper's keys, and so its numbers, as they were):
         # the readings after this step carry `delta`, the joints move `gain` x what they are told.
-        delta, delta_next = info["encoder_error"], p.encoder_error(jax.random.fold_in(k_act, 1))
-        gain = p.gain_factor(jax.random.fold_in(k_act, 2))
+        no_noise = (p.enc_offset, 1.0 + p.gain_offset)
+        delta_next, gain = _maybe(in_use["joint_noise"], lambda: p.joint_errors(jax.random.fold_in(k_act, 1)), no_noise)
+        delta = info["encoder_error"]
 
         data = state.pipeline_state
         for i in range(cfg.action_repeat):
@@ -208,7 +221,7 @@ class ReachEnv(Env):
 
         info = {**info, "rng": rng, "target": target, "target_yaw": target_yaw, "action_history": action_history}
         info["encoder_error"] = delta_next
-        distance = self._distance(data, info)
+        distance = self._distance(data, info, in_use)
         reward, success = reward_fn(cfg, distance, jnp)
         steps = info["steps"] + 1
         truncation = jnp.where(success, 0.0, (steps >= cfg.max_episode_steps).astype(jnp.float32))
@@ -216,14 +229,16 @@ class ReachEnv(Env):
         info = {**info, "steps": steps, "truncation": truncation}
         obs = observe(self.ids.read(data), info["block_pos"], info["block_yaw"])
         obs = p.corrupt_observation(obs, k_obs)
-        obs, obs_history = delay_line(info["obs_history"], obs, p.obs_delay, steps, jnp)
-        info["obs_history"] = obs_history
+        history = info["obs_history"]
+        obs, info["obs_history"] = _maybe(
+            in_use["delay"], lambda: delay_line(history, obs, p.obs_delay, steps, jnp), (obs, history)
+        )
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
     def fingertip(self, state: State) -> jax.Array:
         """Where the fingertip truly is (the reward's), from the believed arm in `state.pipeline_state`."""
-        return self._true_fingertip(state.pipeline_state, state.info)
+        return self._true_fingertip(state.pipeline_state, state.info, pert.in_use(state.info["perturbation"]))
 
     # -- the arm's motion law: command target -> IK -> joints ---------------------------
 
@@ -272,12 +287,23 @@ class ReachEnv(Env):
 
     # -- task helpers -----------------------------------------------------------------
 
-    def _true_fingertip(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
-        return true_fingertip(self.ids.read(data), info["encoder_error"], info["perturbation"].base_offset, jnp)
+    def _true_fingertip(self, data: mjx.Data, info: dict[str, Any], in_use: dict[str, jax.Array]) -> jax.Array:
+        s, error = self.ids.read(data), info["encoder_error"]
+        tip = _maybe(in_use["encoder"], lambda: true_fingertip(s, error, jnp), s["fingertip_pos"])
+        return tip + info["perturbation"].base_offset
 
-    def _distance(self, data: mjx.Data, info: dict[str, Any]) -> jax.Array:
-        tip = self._true_fingertip(data, info)
+    def _distance(self, data: mjx.Data, info: dict[str, Any], in_use: dict[str, jax.Array]) -> jax.Array:
+        tip = self._true_fingertip(data, info, in_use)
         return block_distance(self.config, tip, info["block_pos"], info["block_yaw"], jnp)
+
+
+def _maybe(flag: jax.Array, compute: Any, otherwise: Any) -> Any:
+    """compute() where `flag` holds, else `otherwise` (what compute gives when nothing is in use).
+
+    Under RobotBatch `flag` is one value for the whole batch, so lax.cond runs one branch; with a
+    per-robot flag (vmapped by hand) it becomes a select and both run: the same result, slower.
+    """
+    return jax.lax.cond(flag, compute, lambda: otherwise)
 
 
 # -- scene ------------------------------------------------------------------------
@@ -407,15 +433,22 @@ def believed_pose(s: dict[str, Any], delta: Any, xp: Any, frames: bool = True) -
     return out
 
 
-def true_fingertip(s: dict[str, Any], encoder_error: Any, base_offset: Any, xp: Any) -> Any:
-    """Where the fingertip truly is, from the poses the robot believes (`s`: at its readings, true
-    angles + `encoder_error`, base where its model puts it): at the true angles, + the base offset.
+def true_fingertip(s: dict[str, Any], encoder_error: Any, xp: Any) -> Any:
+    """Where the fingertip is at the true joint angles, from the poses of the readings (`s`: true
+    angles + `encoder_error`); the base offset (BF) is added by the caller.
 
     A robot without encoder error takes its believed fingertip as it is (a select, not the
     rotations' exact identity: XLA then compiles the reward as before, to the bit).
     """
-    moved = believed_pose(s, -encoder_error, xp, frames=False)["fingertip_pos"]
-    return xp.where(xp.all(encoder_error == 0), s["fingertip_pos"], moved) + base_offset
+    # believed_pose's chain for one point: turning about joint i never moves joints before i, so each
+    # turn uses the axis and anchor as read (7 small steps on one point, not on the whole chain).
+    sin, one_minus_cos = xp.sin(-encoder_error), 1.0 - xp.cos(encoder_error)
+    tip = s["fingertip_pos"]
+    for i in reversed(range(encoder_error.shape[0])):
+        k = s["joint_axis"][i]
+        kv = xp.cross(k, tip - s["joint_anchor"][i])
+        tip = tip + sin[i] * kv + one_minus_cos[i] * xp.cross(k, kv)
+    return xp.where(xp.all(encoder_error == 0), s["fingertip_pos"], tip)
 
 
 def delay_line(history: Any, value: Any, delay: Any, t: Any, xp: Any) -> tuple[Any, Any]:

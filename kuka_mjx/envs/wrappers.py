@@ -47,10 +47,12 @@ class RobotBatch(Wrapper):
 
     def reset_robots(self, keys: jax.Array, perturbations: pert.Perturbation) -> State:
         """Fresh episodes for robots given their keys and perturbations (what auto-reset needs)."""
-        return jax.vmap(self.env.reset_perturbed)(keys, perturbations)
+        in_use = pert.in_use(perturbations)  # one flag per kind for the whole batch
+        return jax.vmap(lambda k, p: self.env.reset_perturbed(k, p, in_use=in_use))(keys, perturbations)
 
     def step(self, state: State, action: jax.Array) -> State:
-        return jax.vmap(self.env.step)(state, action)
+        in_use = pert.in_use(perturbations_of(state))
+        return jax.vmap(lambda s, a: self.env.step(s, a, in_use))(state, action)
 
     def group_masks(self) -> dict[str, jax.Array]:
         return group_masks(self.perturbations)
