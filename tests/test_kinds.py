@@ -138,3 +138,37 @@ def test_base_offset_shifts_the_true_fingertip_from_the_believed_one(env, env_re
     rng = jax.random.PRNGKey(0)
     moved = env_reset_perturbed(rng, jax.tree.map(lambda x: x[0], _robot("BF")), *block)
     _reward_reads_the_true_fingertip(env, _roll(env_step, moved, actions))
+
+
+def test_positional_checkpoint_from_before_the_kinds_resumes(tiny_run, tiny_config, tmp_path):
+    """A checkpoint of the first, positional format written before issue 13's leaves existed maps
+    leaf for leaf once they are left out, and resumes with them at zero (a paper-kind robot's)."""
+    import shutil
+
+    import orbax.checkpoint as ocp
+
+    from kuka_mjx.runs import checkpoint
+    from kuka_mjx.runs.config import make_algo
+
+    run_dir, _ = tiny_run
+    algo = make_algo(tiny_config)
+    abstract = jax.eval_shape(algo.init, jax.random.PRNGKey(0), tiny_config.make_scenario().stacked(OBS_SIZE))
+    ts = checkpoint.restore_newest(run_dir, checkpoint.manager(run_dir), abstract)
+    old = tmp_path / "old"
+    shutil.copytree(run_dir, old)
+    shutil.rmtree(old / "checkpoints")
+    shutil.rmtree(old / "checkpoint_digests")
+    paths = jax.tree_util.tree_flatten_with_path(ts)[0]
+    before = [x for p, x in paths if checkpoint.leaf_name(p) not in checkpoint.ISSUE13_ENV_LEAVES]
+    assert len(before) == len(paths) - len(checkpoint.ISSUE13_ENV_LEAVES)  # every listed leaf exists today
+    mgr = checkpoint.manager(old)
+    positions = {str(i): x for i, x in enumerate(before) if x.size > 0}
+    mgr.save(int(ts.updates), args=ocp.args.StandardSave(positions), force=True)
+    checkpoint.write_digest(old, int(ts.updates), mgr)
+    resumed = checkpoint.restore_newest(old, checkpoint.manager(old), abstract)
+    for (path, want), got in zip(paths, jax.tree.leaves(resumed), strict=True):
+        name = checkpoint.leaf_name(path)
+        if name in checkpoint.ISSUE13_ENV_LEAVES:
+            assert not np.asarray(got).any(), name
+        else:
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want), err_msg=name)

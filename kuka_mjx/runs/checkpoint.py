@@ -211,6 +211,20 @@ def saveable(ts: TrainState) -> dict[str, Any]:
 
 # The first checkpoints (before 2026-12-15's named leaves) keyed leaves by position.
 _TAIL = 3  # rng, env_steps, updates: the TrainState fields after env_state
+# The environment-state leaves issue 13's perturbation kinds added (the Perturbation's fields after
+# `perturbed`, the readings' error, the latency buffers). A positional checkpoint written before
+# them holds every other env leaf in today's order, so it maps leaf for leaf once these are left
+# out; they restore as zeros, which is what a robot of the paper's kinds carries.
+ISSUE13_ENV_LEAVES = frozenset(
+    f"env_state.info.{name}"
+    for name in (
+        "encoder_error", "obs_history", "action_history",
+        *(f"perturbation.{field}" for field in (
+            "enc_offset", "enc_noise_low", "enc_noise_high", "gain_offset", "gain_noise_low", "gain_noise_high",
+            "base_offset", "obs_delay", "act_delay",
+        )),
+    )
+)  # fmt: skip
 
 
 def _restore(mgr: ocp.CheckpointManager, step: int, abstract: TrainState, resume: bool) -> TrainState:
@@ -245,6 +259,8 @@ def _from_positions(saved: dict[str, Any], abstract: TrainState, names: list[str
     leaves = jax.tree.leaves(abstract)
     head = len(jax.tree.leaves((abstract.params, abstract.opt_state, abstract.normalizer)))
     old_total = max(int(k) for k in saved) + 1
+    # Before issue 13's kinds: today's leaves less theirs, numbered in order.
+    before_13 = {i: j for j, i in enumerate(i for i, n in enumerate(names) if n not in ISSUE13_ENV_LEAVES)}
     out = {}
     for i, name in enumerate(names):
         if i < head:
@@ -253,6 +269,10 @@ def _from_positions(saved: dict[str, Any], abstract: TrainState, names: list[str
             j = i - len(leaves) + old_total
         elif old_total == len(leaves):
             j = i
+        elif old_total == len(before_13) and i in before_13:
+            j = before_13[i]
+        elif old_total == len(before_13):
+            continue  # one of issue 13's leaves: not in the checkpoint, zeros (see ISSUE13_ENV_LEAVES)
         elif resume:
             raise RunError(
                 "the checkpoint was written by an older kuka_mjx whose environment state had another "
