@@ -481,15 +481,17 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         return d.replace(ctrl=jax.vmap(joint_targets)(d, target, target_yaw))
 
     kinematic = ReachEnv(dataclasses.replace(env.config, arm="kinematic"))
+    no_error, unit_gain = jnp.zeros(pert.JOINTS), jnp.ones(pert.JOINTS)  # a clean robot's readings and gain
 
     def kinematic_arm(d: mjx.Data) -> mjx.Data:
-        return jax.vmap(kinematic._arm_step)(d, target, target_yaw)
+        arm_step = lambda d, t, y: kinematic._arm_step(d, t, y, no_error, no_error, unit_gain)  # noqa: E731
+        return jax.vmap(arm_step)(d, target, target_yaw)
 
     def stage(f: Callable[[Any, mjx.Data], mjx.Data]) -> Callable[[mjx.Data], mjx.Data]:
         return jax.vmap(lambda d: f(m, d))
 
     def physics(d: mjx.Data) -> mjx.Data:
-        return jax.vmap(env._physics_step)(d)
+        return jax.vmap(lambda d: env._physics_step(d, no_error))(d)
 
     def acceleration(d: mjx.Data) -> mjx.Data:
         return jax.vmap(lambda d: mjx.fwd_acceleration(m, d))(d)
@@ -548,12 +550,13 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         ms, compile_s = timed(loop(f, nudge), carry)
         overheads.append(base_ms)
         rows[key] = {"label": label, "ms_per_step": max(ms - base_ms, 0.0), "compile_s": compile_s}
-    # ReachEnv.step carries fewer info/metrics fields than the wrappers add: its own state.
-    env_step = jax.vmap(env.step)
+    # ReachEnv.step carries fewer info/metrics fields than the wrappers add: its own state. The
+    # batch-wide in_use flags, as RobotBatch passes them (per-robot flags would run every branch).
+    perts = scenario_for(n).stacked(env.observation_size)
+    in_use = pert.in_use(perts)
+    env_step = jax.vmap(lambda s, a: env.step(s, a, in_use))
     env_state = (
-        jax.jit(jax.vmap(env.reset_perturbed))(
-            jax.random.split(k_reset, n), scenario_for(n).stacked(env.observation_size)
-        )
+        jax.jit(jax.vmap(lambda k, p: env.reset_perturbed(k, p, in_use=in_use)))(jax.random.split(k_reset, n), perts)
         if wanted("env_step")
         else None
     )
