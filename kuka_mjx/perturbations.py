@@ -169,8 +169,10 @@ def in_use(perturbations: Perturbation) -> dict[str, jax.Array]:
     from the believed one), "delay" (DI/DO ring buffers).
 
     The batched env branches on them (`lax.cond` on a flag of the whole batch, so one branch
-    runs): a batch of the paper's kinds pays for none of it, and when any robot needs one, every
-    robot runs it on its own data, zeros included. Same program, same numbers either way.
+    runs): a batch of the paper's kinds pays for none of it and computes exactly what it did
+    before these kinds existed; when any robot needs one, every robot runs it on its own data,
+    zeros included, which gives a clean robot the same values up to float rounding (XLA fuses
+    the program differently). Runs vmapped together (a sweep's group) share the flags.
     """
     p = perturbations
     return {
