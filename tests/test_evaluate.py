@@ -63,6 +63,7 @@ def test_module_entry_point_exits_2_on_bad_input(tmp_path):
         (["{empty}"], "is not a run directory"),
         (["{run}", "--json", "{missing}/x.json"], "cannot write"),
         (["{run}", "--json", "{run}/config.json"], "already exists; pass --force"),
+        (["{run}", "--json", "/proc/x.json"], "cannot write in /proc"),  # root passes os.access there
     ],
 )
 def test_bad_input_is_one_line_exit_2(tiny_run, tmp_path, capsys, args, message):

@@ -63,8 +63,9 @@ def _stub(*args, **kwargs):
 
 
 def _argv(main, run: Path) -> st.SearchStrategy[list[str]]:
-    places = [str(run), str(run / "config.json"), str(run / "metrics.csv" / "x"), "/proc/x", str(run / "v.mp4")]
-    paths = st.sampled_from([*places, str(run.parent)])  # run.parent: a results directory holding the run
+    # run.parent: a results directory holding the run (sweeps.transfer's); /proc/x passes os.access but takes no file
+    places = [str(run), str(run / "config.json"), str(run / "metrics.csv" / "x"), "/proc/x", str(run.parent)]
+    paths = st.sampled_from(places)
     pair = st.tuples(st.sampled_from(OPTIONS[main] or ["-x"]), st.one_of(VALUES, paths))
     return st.tuples(st.lists(paths, max_size=1), st.lists(pair, max_size=4)).map(
         lambda t: t[0] + [x for p in t[1] for x in p]

@@ -110,6 +110,12 @@ def _xy_descend(run: Path) -> None:
     (run / "policy" / "policy.json").write_text(json.dumps(meta))
 
 
+def _magnitudes_list(run: Path) -> None:  # a config.json value of the wrong type (fuzz, issue 14)
+    doc = json.loads((run / "config.json").read_text())
+    doc["config"]["magnitudes"] = [1, "a"]
+    (run / "config.json").write_text(json.dumps(doc))
+
+
 def _no_policy(run: Path) -> None:
     shutil.rmtree(run / "policy")
 
@@ -117,6 +123,7 @@ def _no_policy(run: Path) -> None:
 BAD_INPUTS = {
     "missing policy": (_no_policy, [], {}, "no exported policy"),
     "corrupt policy": (_corrupt, [], {}, "corrupt policy"),
+    "corrupt config.json": (_magnitudes_list, [], {}, "config.json is corrupt (magnitudes must be a string"),
     "observation size": (_obs_10, [], {}, "takes 10 observations"),
     "action size": (_xy_descend, [], {}, "takes 2"),
     "unwritable video": (None, ["--video", "/nonexistent/dir/out.mp4"], {}, "does not exist"),

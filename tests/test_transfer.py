@@ -45,6 +45,7 @@ def test_matrix_evaluates_each_run_under_each_column_and_resumes(results, tmp_pa
         (["--kinds", "XX"], "unknown kind 'XX'"),
         (["--magnitudes", "0.01,nan"], "--magnitudes"),
         (["--episodes", "0"], "--episodes"),
+        (["--out", "/proc/x"], "cannot write in /proc"),
     ],
 )
 def test_bad_options_are_one_line_exit_2(results, tmp_path, extra, message):
@@ -76,3 +77,13 @@ def test_cells_bootstrap_over_seeds_from_three_and_wilson_below():
     assert of5["mean"] == pytest.approx(0.85) and of5["low"] < 0.85 < of5["high"] and of5["seeds"] == 4
     base = table[("base", 0)]  # one seed, 600/600 episodes: Wilson [0.994, 1]
     assert base["high"] == pytest.approx(1.0) and 0.99 < base["low"] < 1.0
+
+
+@pytest.mark.parametrize("text", ["", "[]", '{"episodes": 20}', '{"runs": {"x": {"training": 1, "rows": []}}}'])
+def test_corrupt_transfer_json_is_one_line_and_left_alone(results, tmp_path, text):
+    out = tmp_path / "matrix"
+    out.mkdir()
+    (out / "transfer.json").write_text(text)
+    code, _, err = run_main(transfer.main, [str(results), "--out", str(out), "--kinds", "IF", "--magnitudes", "0.01"])
+    assert code == 2 and err.count("\n") == 1 and "transfer.json is corrupt" in err, err
+    assert (out / "transfer.json").read_text() == text and sorted(p.name for p in out.iterdir()) == ["transfer.json"]

@@ -58,13 +58,17 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
         config = doc.get("config") if isinstance(doc, dict) else None
         if not isinstance(config, dict):
             raise TypeError("its 'config' is not an object")
-        # The three settings a rollout takes from the run, checked as the options are.
-        if "scenario" in config:
-            validate.name("scenario", config["scenario"])
+        # The settings a rollout takes from the run, checked as the options are (each kind's own
+        # magnitude bound, and the set's name, are the scenario's checks in `run`).
+        from kuka_mjx import perturbations as pert
+
+        for key in ("scenario", "magnitudes"):
+            if key in config:
+                validate.name(key, config[key])
         if "robots" in config:
             validate.whole("robots", config["robots"], 1, validate.MAX_ROBOTS)
         if config.get("magnitude") is not None:
-            validate.real("magnitude", config["magnitude"], 0.0, validate.MAX_MAGNITUDE)
+            validate.real("magnitude", config["magnitude"], 0.0, pert.MAX_ANY_MAGNITUDE)
         return config
     except (OSError, ValueError, TypeError) as e:  # ValueError covers bad JSON and bad UTF-8
         raise RolloutError(f"{path} is corrupt ({e}); fix it or remove it to use the policy's own settings") from e
@@ -275,7 +279,7 @@ def run(args: argparse.Namespace) -> list[list[Episode]]:
         pert.scenario(scenario, robots, magnitude, magnitudes)
         chosen = [0, robot] if args.grid else [robot]
         envs = [mujoco_reach.MujocoReach(config, scenario, r, magnitude, robots, magnitudes=magnitudes) for r in chosen]
-    except ValueError as e:
+    except (ValueError, TypeError) as e:
         raise RolloutError(f"{e}; pass --scenario, --robots or --robot to fix it") from e
 
     renderer = make_renderer(envs[0].model, args.height, args.width) if args.video is not None else None

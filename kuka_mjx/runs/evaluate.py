@@ -190,7 +190,12 @@ def main(argv: list[str] | None = None) -> int:
     for row in results:
         print(format_row(row))
     if args.json is not None:
-        write_atomic(args.json, json.dumps(results, indent=2) + "\n")
+        try:
+            write_atomic(args.json, json.dumps(results, indent=2) + "\n")
+        except OSError as e:  # a full disk: the results are printed above
+            message = f"cannot write --json {args.json} ({e.strerror})"
+            print(f"python -m kuka_mjx.evaluate: error: {message}", file=sys.stderr)
+            return 2
     return 0
 
 

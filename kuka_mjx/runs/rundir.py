@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import socket
+import tempfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -80,6 +81,11 @@ def check_writable_dir(path: Path, flag: str) -> None:
         raise RunError(f"{flag} {path} {what}; pass a directory")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise RunError(f"{flag} {path}: {probe} is not writable")
+    try:  # root passes os.access everywhere, and /proc or /sys pass it but take no files
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise RunError(f"{flag} {path}: cannot write in {probe} ({e.strerror})") from None
 
 
 def check_writable_file(path: Path, flag: str, overwrite: bool = False) -> None:

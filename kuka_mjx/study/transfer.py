@@ -68,7 +68,16 @@ def run_transfer(
     path = out / "transfer.json"
     state: dict[str, Any] = {**settings, "runs": {}}
     if path.exists():
-        state = json.loads(path.read_text())
+        try:
+            state = json.loads(path.read_text())
+            if not isinstance(state, dict) or not isinstance(state.get("runs"), dict):
+                raise ValueError("not a transfer matrix")
+            for entry in state["runs"].values():  # what `cells` reads of each evaluated run
+                if not isinstance(entry["training"], str) or len(entry["rows"]) != len(state.get("columns") or ()):
+                    raise ValueError("an evaluated run without its training scenario or a row per column")
+                _ = [(float(r["all"]["success"]), int(r["all"]["episodes"])) for r in entry["rows"]]
+        except (ValueError, TypeError, KeyError) as e:  # bad JSON and bad UTF-8 included
+            raise RunError(f"{path} is corrupt ({e}); remove it to start the matrix again") from e
         if {k: state.get(k) for k in settings} != settings:
             raise RunError(f"{path} was written with other --episodes/--seed/columns; choose another --out")
     configs = {d: run_io.load_resumable(d) for d in runs}
@@ -191,10 +200,12 @@ def main(argv: list[str] | None = None) -> int:
         _check_out(args.out)
         args.out.mkdir(parents=True, exist_ok=True)
         state = run_transfer(args.results, args.out, columns(kinds, magnitudes), args.episodes, args.seed)
+        write_atomic(args.out / "TRANSFER.md", to_markdown(state))
+        plot(state, args.out / "transfer.png")
     except RunError as e:
         p.error(str(e))
-    write_atomic(args.out / "TRANSFER.md", to_markdown(state))
-    plot(state, args.out / "transfer.png")
+    except OSError as e:  # /proc/x passes the writability check; a full disk; transfer.json keeps what was done
+        p.error(f"cannot write --out {args.out} ({e.strerror or e}{': ' + str(e.filename) if e.filename else ''})")
     print(f"wrote {args.out / 'TRANSFER.md'} and {args.out / 'transfer.png'}")
     return 0
 

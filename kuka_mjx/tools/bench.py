@@ -832,8 +832,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     plan = Plan.quick() if args.quick else Plan()
     result = run(plan, log=lambda s: print(s, file=sys.stderr, flush=True))
-    json_path, md_path = write(result, args.out)
-    print(md_path.read_text())
+    print(to_markdown(result))  # first: a failed write below (a full disk) still leaves the tables
+    try:
+        json_path, md_path = write(result, args.out)
+    except OSError as e:
+        parser.exit(2, f"{parser.prog}: error: cannot write {e.filename or args.out} ({e.strerror or e})\n")
     print(f"wrote {json_path} and {md_path}", file=sys.stderr)
     return 0
 
