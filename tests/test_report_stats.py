@@ -335,3 +335,21 @@ def test_report_cli_bad_input(tmp_path):
         with pytest.raises(SystemExit) as e:
             report.main(argv)
         assert e.value.code == 2, argv
+
+
+@pytest.mark.parametrize(
+    ("damage", "message"),
+    [
+        (lambda run: (run / "config.json").write_text("{not json"), "config.json is corrupt"),
+        (lambda run: (run / "config.json").write_text('{"config": {"robots": "x"}}'), "config.json is corrupt"),
+        (lambda run: (run / "metrics.csv").write_bytes(b"\xff\xfe\x00bad"), "metrics.csv: unreadable"),
+        (lambda run: (run / "metrics.csv").write_text(",".join(run_io.METRIC_FIELDS) + "\n"), "has no rows"),
+    ],
+)
+def test_corrupt_run_files_are_one_line_errors(tmp_path, capsys, damage, message):
+    write_run(tmp_path, "base", 0, curve(0.9))
+    damage(tmp_path / "base-s0")
+    with pytest.raises(SystemExit) as e:
+        report.main([str(tmp_path)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and message in err, err

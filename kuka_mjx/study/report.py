@@ -167,15 +167,20 @@ def load_runs(results: Path) -> list[RunData]:
     for d in sorted(p for p in results.iterdir() if p.is_dir()):
         if not ((d / "config.json").is_file() and (d / "metrics.csv").is_file()):
             continue
-        with open(d / "metrics.csv", newline="") as f:
-            rows = list(csv.DictReader(f))
         try:  # the report reads the evaluations; older files lack later training fields (the losses)
+            with open(d / "metrics.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
             metrics = {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", *run_io.EVAL_FIELDS)}
-        except (KeyError, TypeError, ValueError) as e:
+        except (OSError, csv.Error, KeyError, TypeError, ValueError) as e:  # ValueError: bad UTF-8 too
             raise ReportError(f"{d / 'metrics.csv'}: unreadable ({type(e).__name__}: {e})") from e
-        config = run_io.config_from_json(d)
+        try:
+            config = run_io.config_from_json(d)
+        except (OSError, KeyError, TypeError, ValueError) as e:
+            raise ReportError(f"{d / 'config.json'} is corrupt ({type(e).__name__}: {e})") from e
         # complete: final.json, or (a run copied without it, as under docs/) curves that reach the budget
         steps = metrics["env_steps"]
+        if run_io.is_complete(d) and len(steps) == 0:
+            raise ReportError(f"{d / 'metrics.csv'} has no rows, but the run is complete (final.json)")
         complete = run_io.is_complete(d) or (len(steps) > 0 and steps[-1] >= config.total_steps)
         runs.append(RunData(d.name, config, complete, metrics, _magnitudes(d, config)))
     return runs
