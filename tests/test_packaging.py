@@ -14,7 +14,10 @@ import zipfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-SCRIPTS = {"kuka-train", "kuka-sweep", "kuka-report", "kuka-evaluate", "kuka-rollout", "kuka-export", "kuka-bench"}
+SCRIPTS = {
+    "kuka-train", "kuka-sweep", "kuka-report", "kuka-transfer", "kuka-evaluate", "kuka-rollout", "kuka-export",
+    "kuka-bench",
+}  # fmt: skip
 
 
 def test_wheel_ships_the_mjcf_and_entry_points(tmp_path):
