@@ -236,6 +236,7 @@ class ReachEnv(Env):
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
+    @functools.partial(jax.jit, static_argnums=0)  # called eagerly, its lax.cond would retrace every call
     def fingertip(self, state: State) -> jax.Array:
         """Where the fingertip truly is (the reward's), from the believed arm in `state.pipeline_state`."""
         return self._true_fingertip(state.pipeline_state, state.info, pert.in_use(state.info["perturbation"]))
