@@ -32,6 +32,18 @@ from tests.test_reliability import run_main, snapshot
 DEEP = os.environ.get("KUKA_FUZZ_EXAMPLES")
 EXAMPLES = int(DEEP or 60)
 
+
+def fuzz_settings(examples: int) -> settings:
+    """Hypothesis settings of every fuzz test: `examples` fixed cases, or fresh ones in deep mode."""
+    return settings(
+        max_examples=examples,
+        deadline=None,
+        suppress_health_check=list(HealthCheck),
+        database=None,
+        derandomize=DEEP is None,
+    )
+
+
 OPTIONS = {
     train.main: ["--scenario", "--seed", "--steps", "--robots", "--magnitude", "--max-episode-steps", "--eval-every",
                  "--eval-episodes", "--preset", "--out", "--resume", "--describe"],
@@ -90,13 +102,7 @@ def test_random_argv_exits_0_or_2_in_one_line_and_leaves_the_run_alone(main, run
     monkeypatch.chdir(tmp_path)  # where a default runs/ would appear
     before = snapshot(run_copy)
 
-    @settings(
-        max_examples=EXAMPLES,
-        deadline=None,
-        suppress_health_check=list(HealthCheck),
-        database=None,
-        derandomize=DEEP is None,
-    )
+    @fuzz_settings(EXAMPLES)
     @given(_argv(main, run_copy))
     def case(argv: list[str]) -> None:
         try:
@@ -149,8 +155,7 @@ def test_gym_env_takes_any_action_or_reset_or_says_why_in_one_line(arm, tmp_path
     monkeypatch.chdir(tmp_path)
     env = KukaReachEnv(scenario="OV5", robot=29, config=ReachConfig(arm=arm))
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=DEEP is None,
-              suppress_health_check=list(HealthCheck))  # fmt: skip
+    @fuzz_settings(EXAMPLES)
     @given(SEEDS, OPTIONS_, st.lists(ACTIONS, min_size=1, max_size=4))
     def case(seed, options, actions) -> None:
         try:
@@ -182,8 +187,7 @@ def test_gym_env_constructor_checks_its_arguments_in_one_line(tmp_path, monkeypa
         "width": ints, "height": ints, "config": st.sampled_from([None, {}, "x"]),
     })  # fmt: skip
 
-    @settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=DEEP is None,
-              suppress_health_check=list(HealthCheck))  # fmt: skip
+    @fuzz_settings(EXAMPLES)
     @given(kwargs)
     def case(kw) -> None:
         try:

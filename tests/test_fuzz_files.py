@@ -13,7 +13,6 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-import os
 import shutil
 import signal
 from collections.abc import Callable, Iterator
@@ -22,16 +21,15 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from kuka_mjx.deploy import export, rollout
 from kuka_mjx.runs import evaluate, metrics, train
+from tests.test_fuzz import DEEP, fuzz_settings
 from tests.test_reliability import cut_before_last_checkpoint, run_main_fd, snapshot
 
-# Per command; README "Reliability" quotes the total. The suite's cases are the same every run
-# (CI must not pass or fail by draw); KUKA_FUZZ_EXAMPLES=1000 draws that many fresh ones.
-DEEP = os.environ.get("KUKA_FUZZ_EXAMPLES")
+# Per command; README "Reliability" quotes the total (fixed cases; KUKA_FUZZ_EXAMPLES: fresh ones).
 EXAMPLES = int(DEEP or 16)
 CASE_SECONDS = 300  # the first evaluate compiles (~45 s on two busy cores); a case is ~1 s after
 
@@ -201,13 +199,7 @@ def test_corrupt_run_files_exit_0_or_2_in_one_line_and_are_left_alone(command, p
     monkeypatch.chdir(tmp_path)  # MUJOCO_LOG.TXT and the like would land here
     codes: dict[int, int] = {}
 
-    @settings(
-        max_examples=EXAMPLES,
-        deadline=None,
-        suppress_health_check=list(HealthCheck),
-        database=None,
-        derandomize=DEEP is None,
-    )
+    @fuzz_settings(EXAMPLES)
     @given(corruptions(_files(source)))
     def case(damage: list[tuple[str, tuple]]) -> None:
         work = tmp_path / "case"
