@@ -303,6 +303,12 @@ class Scenario:
         """Which robots are perturbed: their kind is not clean, whatever the magnitude."""
         return np.array([k != CLEAN for k in self.kinds])
 
+    @property
+    def group_sizes(self) -> dict[str, int]:
+        """How many robots each reporting group has (0: its metrics are nan)."""
+        perturbed = int(self.perturbed_mask.sum())
+        return {"all": self.num_robots, "clean": self.num_robots - perturbed, "perturbed": perturbed}
+
     def label(self, robot: int) -> str:
         """Robot `robot`'s errors in a few characters: 'clean', 'OF 0.005', 'IF 0.005 + DI 4'."""
         return " + ".join(f"{k} {m:g}" for k, m in self.terms[robot]) or CLEAN

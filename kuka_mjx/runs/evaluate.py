@@ -132,8 +132,7 @@ def evaluate_matrix(
 
 
 def _groups(out: dict[str, Any], scenario: pert.Scenario, episodes: int) -> dict[str, Any]:
-    perturbed = int(scenario.perturbed_mask.sum())
-    sizes = {"all": scenario.num_robots, "clean": scenario.num_robots - perturbed, "perturbed": perturbed}
+    sizes = scenario.group_sizes
     groups = {}
     for g in GROUPS:
         n = sizes[g] * episodes

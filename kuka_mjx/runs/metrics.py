@@ -33,8 +33,7 @@ CSV_FIELDS: dict[str, tuple[str, ...]] = {
 
 def group_sizes(config: TrainConfig) -> dict[str, int]:
     """How many robots each reporting group of `config`'s scenario has (0: its metrics are nan)."""
-    perturbed = int(config.make_scenario().perturbed_mask.sum())
-    return {"all": config.robots, "clean": config.robots - perturbed, "perturbed": perturbed}
+    return config.make_scenario().group_sizes
 
 
 def to_row(values: dict[str, Any]) -> dict[str, Any]:
