@@ -215,11 +215,13 @@ class PPO:
             metrics["learning_rate"] = lr
         else:  # a constant rate, reported all the same: metrics.csv has the column either way
             metrics["learning_rate"] = jnp.asarray(self.config.learning_rate, jnp.float32)
-        metrics["learning_rate"] = metrics["learning_rate"] * scale
         updates, opt_state = self.optimizer.update(grads, opt_state)
-        # Adam's step is linear in its rate: scaling the step anneals the rate without touching
-        # the adaptive schedule's own state.
-        params = optax.apply_updates(params, jax.tree.map(lambda u: u * scale, updates))
+        if self.config.anneal_learning_rate:
+            # Adam's step is linear in its rate: scaling the step anneals the rate without
+            # touching the adaptive schedule's own state.
+            metrics["learning_rate"] = metrics["learning_rate"] * scale
+            updates = jax.tree.map(lambda u: u * scale, updates)
+        params = optax.apply_updates(params, updates)
         keep = (
             "total_loss",
             "policy_loss",
