@@ -200,7 +200,8 @@ def check_clearable(run: Run) -> None:
 def _clear(run: Run, log: Log) -> None:
     """Remove what the sweep wrote in `run` (check_clearable first) and mark it as the sweep's."""
     if run.path.exists():
-        log(f"clearing incomplete run {run.name} (it restarts from scratch)")
+        if not is_empty_run_dir(run.path):  # a new run's directory holds only its lock file here
+            log(f"clearing incomplete run {run.name} (it restarts from scratch)")
         remove_run_files(run.path)
     run.path.mkdir(parents=True, exist_ok=True)
     _mark(run.path)

@@ -50,6 +50,17 @@ def _strong(tree: Any) -> Any:
     return jax.tree.map(lambda x: jnp.array(x, dtype=jnp.result_type(x)), tree)
 
 
+def shuffle_order(key: jax.Array, data: Any) -> jax.Array:
+    """One random order of the transitions in `data`, for every leaf alike.
+
+    `jax.random.permutation(key, leaf)` on each leaf sorts every leaf anew (two rounds of a
+    36k-element sort per leaf and epoch: about half of an update's time at 30 robots). Drawing
+    the order once and gathering each leaf with it moves every leaf exactly as that did, bit
+    for bit: the sort's keys, not its payload, decide where each element goes.
+    """
+    return jax.random.permutation(key, jax.tree.leaves(data)[0].shape[0])
+
+
 class PPO:
     """The algorithm for one static configuration; all methods are pure and vmappable.
 
@@ -169,8 +180,12 @@ class PPO:
 
         def epoch(carry: Any, key: jax.Array) -> tuple[Any, dict[str, jax.Array]]:
             k_perm, k_grad = jax.random.split(key)
+            order = shuffle_order(k_perm, data)
             shuffled = jax.tree.map(
-                lambda x: jax.random.permutation(k_perm, x).reshape((cfg.num_minibatches, -1) + x.shape[1:]), data
+                lambda x: jnp.take(x, order, axis=0, unique_indices=True).reshape(
+                    (cfg.num_minibatches, -1) + x.shape[1:]
+                ),
+                data,
             )
             keys = jax.random.split(k_grad, cfg.num_minibatches)
             return jax.lax.scan(functools.partial(self._minibatch, scale=scale), carry, (shuffled, keys))
