@@ -228,6 +228,8 @@ def test_complete_run_with_another_config_is_an_error(tiny_sweep):
         (["--steps", "1.5"], "not a whole number"),
         (["--batch", "0"], "argument --batch: must be in [1,"),
         (["--address", "auto"], "--address needs --backend ray"),
+        (["--workers", "2"], "--workers needs --backend processes"),
+        (["--backend", "processes", "--workers", "0"], "--workers"),
         (["--backend", "dask"], "invalid choice"),
         (["--backend", "ray", "--compare-sequential"], "--backend local only"),
     ],
@@ -292,6 +294,24 @@ def test_ray_backend_gathers_results_into_the_sweep_dir(local_ray, one_by_one, t
         assert run_io.is_complete(out / name) and (out / name / "policy" / "policy.json").is_file()
         assert (out / name / "metrics.csv").read_text() == (one_by_one / name / "metrics.csv").read_text()
     code, stdout, _ = cli([*argv, "--backend", "ray"])
+    assert code == 0 and "nothing to train" in stdout
+
+
+# -- the processes backend ------------------------------------------------------------------
+
+
+def test_processes_backend_trains_groups_in_worker_processes(one_by_one, tmp_path):
+    out = tmp_path / "results"
+    argv = ["--scenarios", "base", "--seeds", "0,1", *TINY_SWEEP_ARGS, "--out", str(out)]
+    # No --batch: the two runs split into one group per worker.
+    code, stdout, stderr = cli([*argv, "--backend", "processes", "--workers", "2"])
+    assert code == 0, stderr
+    assert "2 to train in 2 group(s) of <= 1 runs (processes)" in stdout
+    assert stdout.count("queued for 2 worker process(es)") == 2 and "runs done 2/2" in stdout
+    for name in ("base-s0", "base-s1"):  # each trained in its own spawned process, as alone here
+        assert run_io.is_complete(out / name) and (out / name / "policy" / "policy.json").is_file()
+        assert (out / name / "metrics.csv").read_text() == (one_by_one / name / "metrics.csv").read_text()
+    code, stdout, _ = cli([*argv, "--backend", "processes"])
     assert code == 0 and "nothing to train" in stdout
 
 

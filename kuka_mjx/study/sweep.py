@@ -4,18 +4,18 @@ A sweep is a results directory holding one run directory per (scenario, seed), n
 `<scenario>-s<seed>`, each in the layout of `run_io.train_runs` (what train.py writes).
 Runs go through `train_runs` in groups of up to `batch`: seed, scenario and magnitude are
 data on the leading run axis, so one compiled program trains a whole group, whatever its
-mix of scenarios. On a 2-core CPU a single 30-robot run already keeps both cores busy, so a
-batch trains at about the same env-steps/s as one run at a time (measure it with
-`compare_sequential`); what batching saves is compiles and per-run dispatch, and it pays
-on wider hardware.
+mix of scenarios. On a 2-core CPU one process keeps about 1.4 cores busy however many runs
+it batches (BENCHMARKS.md: 1, 5 and 13 runs train at the same env-steps/s), while two
+processes side by side train 1.5x as fast as one: that is the "processes" backend.
 
 Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run
 directory left by an interrupted sweep is cleared and that run restarts from scratch: runs
 batched together must start at the same step, and a restart costs at most one group.
 A complete run whose config differs from the one asked for is an error, never skipped.
 
-Backends: "local" trains the groups one after another in this process; "ray" makes every
-group a Ray task (`ray.remote`) that trains into a scratch directory on its worker and
+Backends: "local" trains the groups one after another in this process; "processes" trains
+them in `workers` local processes at once (each group in one, as a Ray task would); "ray"
+makes every group a Ray task (`ray.remote`) that trains into a scratch directory on its worker and
 sends the run directories back as archives, so the results land in the same directory
 with or without a shared filesystem.
 """
@@ -23,9 +23,12 @@ with or without a shared filesystem.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import dataclasses
 import io
 import json
+import multiprocessing
+import os
 import re
 import sys
 import tarfile
@@ -44,7 +47,7 @@ from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
 # What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
 REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png)$")
-BACKENDS = ("local", "ray")
+BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
 
@@ -240,13 +243,20 @@ def run_sweep(
     address: str | None = None,
     cpus_per_task: float = 1,
     log: Log = print,
+    workers: int | None = None,
 ) -> SweepResult:
     """Train every incomplete run of `runs` in groups of up to `batch`; skip complete ones."""
     if backend not in BACKENDS:
         raise SweepError(f"unknown backend {backend!r}; expected one of {', '.join(BACKENDS)}")
     if batch is not None and batch < 1:
         raise SweepError(f"--batch must be >= 1, got {batch}")
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers must be >= 1, got {workers}")
     done, todo = split_complete(runs)
+    if backend == "processes":
+        workers = workers or os.cpu_count() or 1
+        if batch is None:  # one group per worker, not all runs in one
+            batch = max(1, -(-len(todo) // workers))
     groups = make_groups(todo, batch)
     log(
         f"sweep: {len(runs)} runs, {len(done)} already complete (skipped), {len(todo)} to train "
@@ -264,7 +274,7 @@ def run_sweep(
         with lock_runs([r.path for r in todo]):  # nothing else may train in them meanwhile
             for r in todo:
                 _clear(r, log)
-            _train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log)
+            _train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log, workers)
     steps = sum(r.env_steps for r in todo)
     wall = time.perf_counter() - t0
     rate = steps / max(wall, 1e-9)
@@ -281,6 +291,7 @@ def _train_groups(
     address: str | None,
     cpus_per_task: float,
     log: Log,
+    workers: int | None = None,
 ) -> None:
     progress = _Progress(n_runs, n_done, todo, len(groups), log)
     if backend == "local":
@@ -291,6 +302,8 @@ def _train_groups(
                 [r.config for r in group], [r.path for r in group], log=lambda s, prefix=prefix: log(prefix + s)
             )
             progress.group_done(i, group)
+    elif backend == "processes":
+        _run_processes(groups, workers or 1, progress, log)
     else:
         _run_ray(groups, address, cpus_per_task, progress, log)
 
@@ -308,7 +321,8 @@ def _unpack(data: bytes, parent: Path) -> None:
 
 
 def train_group_packed(configs: list[TrainConfig], names: list[str]) -> list[tuple[str, bytes]]:
-    """A Ray task's body: train one group into a scratch dir, return each run dir as a .tar.gz."""
+    """A Ray task's or worker process's body: train one group into a scratch dir, return each run
+    dir as a .tar.gz."""
     run_io.enable_compilation_cache()
     with tempfile.TemporaryDirectory(prefix="kuka_mjx_sweep_") as tmp:
         paths = [Path(tmp) / n for n in names]
@@ -330,14 +344,42 @@ def _run_ray(groups: list[list[Run]], address: str | None, cpus_per_task: float,
         ref = task.remote([r.config for r in group], [r.name for r in group])
         pending[ref] = (i, group)
         log(f"group {i}/{len(groups)}: submitted as a Ray task: {', '.join(r.name for r in group)}")
+
+    def finished() -> Any:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            i, group = pending.pop(ready[0])
+            yield i, group, lambda ref=ready[0]: ray.get(ref)
+
+    _gather(finished(), len(groups), "Ray task", progress, log)
+
+
+def _run_processes(groups: list[list[Run]], workers: int, progress: _Progress, log: Log) -> None:
+    """Each group in one of `workers` local processes, as `_run_ray` does with Ray tasks."""
+    # Spawned, not forked: a forked child would inherit this process's JAX runtime and threads.
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(min(workers, len(groups)), mp_context=context) as pool:
+        pending = {}
+        for i, group in enumerate(groups, 1):
+            future = pool.submit(train_group_packed, [r.config for r in group], [r.name for r in group])
+            pending[future] = (i, group)
+            log(f"group {i}/{len(groups)}: queued for {min(workers, len(groups))} worker process(es): "
+                f"{', '.join(r.name for r in group)}")  # fmt: skip
+        finished = ((*pending[f], f.result) for f in concurrent.futures.as_completed(pending))
+        _gather(finished, len(groups), "worker", progress, log)
+
+
+def _gather(finished: Any, n_groups: int, what: str, progress: _Progress, log: Log) -> None:
+    """Unpack each finished group's run directories into the results directory as it comes.
+
+    `finished` yields (index, group, result) with `result()` the packed runs or the error.
+    """
     failed = []
-    while pending:
-        ready, _ = ray.wait(list(pending), num_returns=1)
-        i, group = pending.pop(ready[0])
+    for i, group, result in finished:
         try:
-            packed = ray.get(ready[0])
-        except Exception as e:  # a failed task must not lose the groups still running
-            log(f"group {i}/{len(groups)} failed: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+            packed = result()
+        except Exception as e:  # a failed group must not lose the groups still running
+            log(f"group {i}/{n_groups} failed: {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
             failed.append(i)
             continue
         for name, data in packed:
@@ -348,7 +390,7 @@ def _run_ray(groups: list[list[Run]], address: str | None, cpus_per_task: float,
             _mark(dest / name)
         progress.group_done(i, group)
     if failed:
-        raise GroupFailed(f"{len(failed)} of {len(groups)} Ray task(s) failed (groups {failed}); rerun to retry them")
+        raise GroupFailed(f"{len(failed)} of {n_groups} {what}(s) failed (groups {failed}); rerun to retry them")
 
 
 # -- batched vs one after another -----------------------------------------------------------
@@ -415,6 +457,7 @@ CLI_USAGE = """Run the paper's study: scenarios x seeds, batched into a few vmap
     python -m sweeps.run --scenarios all --seeds 0-2 --out results/     # 17 x 3 runs, 4M steps each
     python -m sweeps.run --scenarios base,OF15 --seeds 0,3 --steps 1e6 --preset fast --out results/
     python -m sweeps.run ... --batch 8                # at most 8 runs per compiled program
+    python -m sweeps.run ... --backend processes      # groups in one process per core at once
     python -m sweeps.run ... --backend ray --address auto   # each group a Ray task on a cluster
     python -m sweeps.run ... --compare-sequential     # time batched vs one run after another
 
@@ -457,7 +500,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="at most this many runs per compiled program (default: all at once); an interrupted group "
         "restarts from scratch, so smaller groups bound what an interruption costs",
     )
-    p.add_argument("--backend", choices=BACKENDS, default="local", help="local (this process) or ray")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local (this process), processes (--workers local processes at once) or ray",
+    )
+    p.add_argument(
+        "--workers",
+        type=cli.bounded(1, 4096),
+        help="processes of --backend processes (default: one per core; on 2 cores two train 1.5x as fast as one)",
+    )
     p.add_argument("--address", help="Ray cluster address ('auto', 'ray://host:10001'); default: a local Ray")
     p.add_argument(
         "--cpus-per-task",
@@ -479,6 +532,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error(f"--{flag.replace('_', '-')} must be in (0, 4096], got {value}")
     if args.address is not None and args.backend != "ray":
         p.error("--address needs --backend ray")
+    if args.workers is not None and args.backend != "processes":
+        p.error("--workers needs --backend processes")
     if args.compare_sequential and args.backend != "local":
         p.error("--compare-sequential times this machine; it runs with --backend local only")
     return args
@@ -527,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
         compare_sequential([r.config for r in runs], args.out)
         return 0
     try:
-        result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task)
+        result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task, workers=args.workers)
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)
         return 130
