@@ -51,6 +51,12 @@ def test_cmujoco_rates_are_measured_on_this_machine(result):
     cmj = loaded["cmujoco"]
     assert cmj["single_thread_steps_per_s"] > 0 and cmj["multiprocess_steps_per_s"] > 0
     assert cmj["cores"] == loaded["machine"]["cores"]  # the limit scales the core count this machine has
+    # The kinematic arm's work in C (the same-work reference) and the C-MuJoCo twin env.
+    assert cmj["kinematic_single_thread_steps_per_s"] > 0 and cmj["twin_single_thread_steps_per_s"] > 0
+    assert cmj["kinematic_limit_steps_per_s"] == pytest.approx(
+        cmj["kinematic_single_thread_steps_per_s"] * cmj["cores"]
+    )
+    assert "C MuJoCo kinematic limit" in result[2] and "C-MuJoCo twin env" in result[2]
 
 
 def test_pybullet_measured_when_installed_else_skipped(result):
@@ -77,6 +83,8 @@ def test_env_rows_and_ratios(result):
     ratios = loaded["ratios"]
     assert ratios["robots"] == 1  # no 1024-robot row in this plan: the largest size stands in
     assert ratios["vs_cmujoco_limit"] == pytest.approx(row["fraction_of_cmujoco_limit"])
+    kinematic_limit = loaded["cmujoco"]["kinematic_limit_steps_per_s"]
+    assert ratios["vs_cmujoco_kinematic_limit"] == pytest.approx(row["env_steps_per_s"] / kinematic_limit)
 
 
 def test_profile_parts(result):

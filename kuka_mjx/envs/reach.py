@@ -410,6 +410,8 @@ def believed_pose(s: dict[str, Any], delta: Any, xp: Any, frames: bool = True) -
     written v + (R - I) v (Rodrigues): with delta = 0 every pose comes back bit for bit.
     `frames=False` moves the joint chain and the fingertip point only (what the reward needs).
     """
+    if xp is np and not np.any(delta):  # the identity (bit for bit, above) without its turns: the C twin's clean arm
+        return dict(s)
     n = delta.shape[0]
     anchor, axis = s["joint_anchor"], s["joint_axis"]
     sites = [s["gripper_pos"], s["fingertip_pos"]] if frames else [s["fingertip_pos"]]

@@ -5,13 +5,18 @@
 One run measures, on this machine and in this order (so the ratios compare like with like):
 
   1. C MuJoCo `mj_step` on the same MJCF, one thread, and one process per core at once;
-     "the CPU limit" is the single-thread rate x the number of cores;
+     "the CPU limit" is the single-thread rate x the number of cores; and, for the kinematic
+     arm (the default), C MuJoCo doing its work: `mj_kinematics` + `mj_jacSite` + the 6x6
+     Cholesky solve of the IK per step ("the kinematic limit", x cores), and the C-MuJoCo twin
+     (kuka_mjx.envs.mujoco_reach: the same work with the task math in numpy);
   2. PyBullet's own `KukaGymEnv` with random actions in one process (optional extra
      `[compare]`; skipped if pybullet or gym are missing);
   3. the MJX reach env (`RobotBatch`: IK, reward, perturbations, auto-reset) with random
      actions, a `lax.scan` of steps inside one compiled program, at 1, 30, 1024, 4096 robots;
   4. PPO training (`ppo.PPO.train_updates`, compiled the way `runs.train_runs` does)
-     at 30 robots, and the time to its first training step;
+     at 30 robots, the time to its first training step, the same with 17 runs batched in
+     one program (a seed of the whole study), and one run in each of one process per core
+     at once (sweeps.run --backend processes);
   5. a breakdown of one batch step at 1024 robots into its parts (MJX physics stages, IK,
      random numbers, the rest of the task, auto-reset), each compiled and timed on its own.
 
@@ -52,6 +57,7 @@ from mujoco import mjx
 
 from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
+from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.envs.reach import ASSET, ReachConfig, ReachEnv, ik_joint_step, load_model, rate_limit
 from kuka_mjx.envs.wrappers import training_env
 from kuka_mjx.runs.config import RunError, TrainConfig, make_algo
@@ -76,6 +82,9 @@ class Plan:
     ppo_robots: int = 30
     ppo_updates_per_call: int = 4
     ppo_seconds: float = 15.0
+    ppo_batched_runs: int = 17  # one seed of the paper's 17 scenarios in one program; 0: skip
+    ppo_processes: bool = True  # one run per core in that many processes at once
+    ppo_before: bool = True  # PPO's shuffle before 2026-12-15 (PerLeafShufflePPO), 1 run and batched
     cmujoco_seconds: float = 4.0
     pybullet_seconds: float = 12.0  # long enough for several episodes (resets, scripted grasps)
     profile_robots: int = 1024
@@ -95,6 +104,7 @@ class Plan:
             env_seconds=0.3,
             ppo_updates_per_call=1,
             ppo_seconds=0.5,
+            ppo_batched_runs=2,
             cmujoco_seconds=0.3,
             pybullet_seconds=0.5,
             profile_robots=30,
@@ -197,6 +207,59 @@ def cmujoco_rollout_rate(seconds: float, seed: int = 0) -> float | None:
     return steps / (time.perf_counter() - t0)
 
 
+def cmujoco_kinematic_rate(seconds: float, seed: int = 0, damping: float = 0.05) -> float:
+    """Steps/s of the kinematic arm's work in C MuJoCo, one thread: per step `mj_kinematics`,
+    `mj_jacSite` at the fingertip, A = J J^T + damping^2 I, its Cholesky factor and one solve
+    (`mju_cholFactor`, `mju_cholSolve`) and dq = J^T x (`mju_mulMatTVec`).
+
+    Each is one C call from Python; the task's few dozen flops of observation, reward and the
+    position law are left out (in C they cost next to nothing), so this is what C MuJoCo doing
+    the same work could reach: a limit, not a rival env.
+    """
+    model = load_model()
+    data = mujoco.MjData(model)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "fingertip")
+    nv = model.nv
+    jac = np.zeros((6, nv))
+    jjt, x, dq = np.zeros((6, 6)), np.zeros(6), np.zeros(nv)
+    error = np.random.default_rng(seed).normal(0.0, 1e-3, 6)
+    lo, hi = model.jnt_range.T
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        for _ in range(100):
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_jacSite(model, data, jac[:3], jac[3:], site)
+            mujoco.mju_mulMatMatT(jjt, jac, jac)
+            jjt[np.diag_indices(6)] += damping**2
+            mujoco.mju_cholFactor(jjt, 0.0)
+            mujoco.mju_cholSolve(x, jjt, error)
+            mujoco.mju_mulMatTVec(dq, jac, x)
+            data.qpos[:nv] = np.clip(data.qpos[:nv] + 0.3 * dq, lo, hi)
+        steps += 100
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return steps / elapsed
+
+
+def twin_rate(seconds: float, seed: int = 0) -> float:
+    """Steps/s of the C-MuJoCo twin env (MujocoReach, kinematic arm: the MJX env's work with the
+    task math in numpy) with random actions and its resets, one thread."""
+    from kuka_mjx.envs.mujoco_reach import MujocoReach
+
+    env = MujocoReach(seed=seed)
+    env.reset()
+    rng = np.random.default_rng(seed)
+    steps, t0 = 0, time.perf_counter()
+    while True:
+        for a in rng.uniform(-1.0, 1.0, (100, env.action_size)):
+            if env.step(a)[2]:
+                env.reset()
+        steps += 100
+        elapsed = time.perf_counter() - t0
+        if elapsed >= seconds:
+            return steps / elapsed
+
+
 def _cmujoco_worker(barrier: Any, queue: Any, seconds: float, seed: int) -> None:
     # Everything is imported before the barrier, so all processes step at the same time.
     barrier.wait()
@@ -223,6 +286,7 @@ def measure_cmujoco(plan: Plan) -> dict[str, Any]:
     cores = cpu_cores()
     steps, elapsed = cmujoco_rate(plan.cmujoco_seconds)
     single = steps / elapsed
+    kinematic = cmujoco_kinematic_rate(plan.cmujoco_seconds)
     return {
         "asset": ASSET.name,
         "single_thread_steps_per_s": single,
@@ -230,6 +294,9 @@ def measure_cmujoco(plan: Plan) -> dict[str, Any]:
         "limit_steps_per_s": single * cores,
         "multiprocess_steps_per_s": cmujoco_multiprocess_rate(cores, plan.cmujoco_seconds),
         "rollout_single_thread_steps_per_s": cmujoco_rollout_rate(plan.cmujoco_seconds),
+        "kinematic_single_thread_steps_per_s": kinematic,
+        "kinematic_limit_steps_per_s": kinematic * cores,
+        "twin_single_thread_steps_per_s": twin_rate(plan.cmujoco_seconds),
     }
 
 
@@ -354,18 +421,39 @@ def measure_env(env: ReachEnv, robots: int, plan: Plan, seed: int = 0) -> dict[s
 # -- PPO ----------------------------------------------------------------------------
 
 
-def measure_ppo(plan: Plan, seed: int = 0) -> dict[str, Any]:
+class PerLeafShufflePPO(PPO):
+    """PPO's minibatch shuffle as it was until 2026-12-15: a `jax.random.permutation` (a sort) of
+    every leaf of the data, where PPO now draws one order and gathers each leaf with it (the same
+    minibatches, bit for bit: tests/test_ppo_shuffle.py). Kept to measure the change side by side."""
+
+    def _minibatches(self, key: jax.Array, data: Any) -> Any:
+        n = self.config.num_minibatches
+        return jax.tree.map(lambda x: jax.random.permutation(key, x).reshape((n, -1) + x.shape[1:]), data)
+
+
+def measure_ppo(
+    plan: Plan, seed: int = 0, runs: int = 1, barrier: Any = None, per_leaf_shuffle: bool = False
+) -> dict[str, Any]:
     """PPO training env-steps/s at `plan.ppo_robots` robots, and the time to its first update.
 
-    Compiled as `runs.train_runs` does for train.py (a vmapped batch of one run), so
-    the figure is what a training run sees between evaluations (evaluation excluded).
+    Compiled as `runs.train_runs` does (a vmapped batch of `runs` runs: train.py's is one; a
+    sweep's group, many; the paper's scenarios in turn, IV25 first), so the figure is what a
+    training run sees between evaluations (evaluation excluded), summed over the runs.
+    `barrier`: waited on after compiling, so processes measured together time the same seconds.
+    `per_leaf_shuffle`: the PPO before one shuffle order per epoch (PerLeafShufflePPO).
     """
     t0 = time.perf_counter()
-    cfg = TrainConfig(scenario="IV25", robots=plan.ppo_robots, seed=seed)
+    order = pert.SCENARIO_NAMES[pert.SCENARIO_NAMES.index("IV25") :] + pert.SCENARIO_NAMES
+    names = [order[i % len(order)] for i in range(runs)]
+    configs = [TrainConfig(scenario=name, robots=plan.ppo_robots, seed=seed + i) for i, name in enumerate(names)]
+    cfg = configs[0]
     algo = make_algo(cfg)
+    if per_leaf_shuffle:
+        algo = PerLeafShufflePPO(cfg.ppo, algo.env, cfg.eval_episodes, cfg.total_steps)
     construct_s = time.perf_counter() - t0
-    perts = jax.tree.map(lambda x: x[None], cfg.make_scenario().stacked(algo.env.observation_size))
-    keys = jax.random.PRNGKey(seed)[None]
+    stack = [c.make_scenario().stacked(algo.env.observation_size) for c in configs]
+    perts = jax.tree.map(lambda *xs: jnp.stack(xs), *stack)
+    keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
     t1 = time.perf_counter()
     ts = _block(jax.jit(jax.vmap(algo.init))(keys, perts))
     init_s = time.perf_counter() - t1
@@ -376,15 +464,19 @@ def measure_ppo(plan: Plan, seed: int = 0) -> dict[str, Any]:
     ts, _ = _block(compiled(ts, 1))
     first_update_s = time.perf_counter() - t2
     time_to_first = time.perf_counter() - t0
+    if barrier is not None:
+        barrier.wait()
 
     k = plan.ppo_updates_per_call
-    steps0, cpu0 = int(ts.env_steps[0]), time.process_time()
+    steps0, cpu0 = int(ts.env_steps.sum()), time.process_time()
     (ts, _), calls, elapsed = time_loop(lambda c: compiled(c[0], k), (ts, None), plan.ppo_seconds)
     cores_busy = (time.process_time() - cpu0) / elapsed
-    env_steps = int(ts.env_steps[0]) - steps0  # the trainer's own count of env steps collected
+    env_steps = int(ts.env_steps.sum()) - steps0  # the trainer's own count of env steps collected
     return {
         "robots": cfg.robots,
-        "scenario": cfg.scenario,
+        "runs": runs,
+        "scenario": cfg.scenario if runs == 1 else f"{runs} scenarios",
+        "per_leaf_shuffle": per_leaf_shuffle,
         "steps_per_update": cfg.steps_per_update,
         "updates_per_call": k,
         "construct_s": construct_s,
@@ -395,6 +487,30 @@ def measure_ppo(plan: Plan, seed: int = 0) -> dict[str, Any]:
         "calls": calls,
         "env_steps_per_s": env_steps / elapsed,
         "cores_busy": cores_busy,
+    }
+
+
+def _ppo_worker(barrier: Any, queue: Any, plan: Plan, seed: int) -> None:
+    queue.put(measure_ppo(plan, seed, barrier=barrier))
+
+
+def measure_ppo_processes(plan: Plan, processes: int) -> dict[str, Any]:
+    """One training run in each of `processes` processes at once (sweeps.run --backend processes):
+    their summed env-steps/s, timed over the same seconds (spawned: JAX must not be forked)."""
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(processes), ctx.Queue()
+    procs = [ctx.Process(target=_ppo_worker, args=(barrier, queue, plan, i)) for i in range(processes)]
+    for p in procs:
+        p.start()
+    rows = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return {
+        "robots": plan.ppo_robots,
+        "processes": processes,
+        "env_steps_per_s": sum(r["env_steps_per_s"] for r in rows),
+        "cores_busy": sum(r["cores_busy"] for r in rows),
+        "per_process_env_steps_per_s": [r["env_steps_per_s"] for r in rows],
     }
 
 
@@ -472,15 +588,24 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
     data = state.pipeline_state
     target, target_yaw = state.info["target"], state.info["target_yaw"]
 
-    def joint_targets(d: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
+    # Both arms' parts are timed, whichever `env` steps: the kinematic arm (the default) and the
+    # dynamic arm's physics stages, for the table of what each costs.
+    kinematic, dynamic = (
+        env if env.config.arm == arm else ReachEnv(dataclasses.replace(env.config, arm=arm))  # type: ignore[arg-type]
+        for arm in ("kinematic", "dynamic")
+    )
+
+    def ik_step(d: mjx.Data, target: jax.Array, target_yaw: jax.Array) -> jax.Array:
         q = d.qpos[: env.ids.nq_arm]
-        dq = ik_joint_step(env.config, env.ids.read(d), target, target_yaw, q, env.home_qpos, jnp)
-        return rate_limit(env.config, env.mj_model, d.ctrl, q + dq, jnp)
+        return q + ik_joint_step(env.config, env.ids.read(d), target, target_yaw, q, env.home_qpos, jnp)
+
+    def ik_only(d: mjx.Data) -> mjx.Data:
+        return d.replace(ctrl=jax.vmap(ik_step)(d, target, target_yaw))
 
     def ik(d: mjx.Data) -> mjx.Data:
-        return d.replace(ctrl=jax.vmap(joint_targets)(d, target, target_yaw))
+        joint_targets = jax.vmap(ik_step)(d, target, target_yaw)
+        return d.replace(ctrl=rate_limit(dynamic.config, env.mj_model, d.ctrl, joint_targets, jnp))
 
-    kinematic = ReachEnv(dataclasses.replace(env.config, arm="kinematic"))
     no_error, unit_gain = jnp.zeros(pert.JOINTS), jnp.ones(pert.JOINTS)  # a clean robot's readings and gain
 
     def kinematic_arm(d: mjx.Data) -> mjx.Data:
@@ -491,7 +616,7 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         return jax.vmap(lambda d: f(m, d))
 
     def physics(d: mjx.Data) -> mjx.Data:
-        return jax.vmap(lambda d: env._physics_step(d, no_error))(d)
+        return jax.vmap(lambda d: dynamic._physics_step(d, no_error))(d)
 
     def acceleration(d: mjx.Data) -> mjx.Data:
         return jax.vmap(lambda d: mjx.fwd_acceleration(m, d))(d)
@@ -519,8 +644,9 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         ("physics.transmission", "mjx.transmission (in fwd_position)", stage(mjx.transmission)),
         ("physics.fwd_position", "mjx.fwd_position (all of the above rows in it)", stage(mjx.fwd_position)),
         ("physics.fwd_velocity", "mjx.fwd_velocity", stage(mjx.fwd_velocity)),
-        ("physics", "physics step (ReachEnv._physics_step)", physics),
-        ("ik", "IK + rate limit (dynamic arm)", ik),
+        ("physics", "dynamic arm: physics step (ReachEnv._physics_step, all of the above)", physics),
+        ("ik", "dynamic arm: IK + rate limit", ik),
+        ("ik_only", "IK alone (one DLS step: Jacobian, 6x6 solve, null space; both arms)", ik_only),
         ("kinematic_arm", "kinematic arm step: IK + position law + mjx.kinematics (the default)", kinematic_arm),
     ]
 
@@ -590,8 +716,9 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         "physics.fwd_position.sum_of_stages": ms(*[f"physics.{k}" for k in position_stages]),
     }
     derived = {k: sum(v) for k, v in sums.items() if v is not None}
-    if (x := ms("env_step", "physics", "ik")) is not None:
-        derived["task_rest"] = max(x[0] - x[1] - x[2], 0.0)
+    arm_parts = ("kinematic_arm",) if env.config.arm == "kinematic" else ("physics", "ik")
+    if (x := ms("env_step", *arm_parts)) is not None:
+        derived["task_rest"] = max(x[0] - sum(x[1:]), 0.0)
     if (x := ms("batch_step", "env_step")) is not None:
         derived["auto_reset"] = max(x[0] - x[1], 0.0)
     total = rows["batch_step"]["ms_per_step"] if "batch_step" in rows else None
@@ -600,6 +727,7 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         row["env_steps_per_s_if_alone"] = n / (row["ms_per_step"] * 1e-3) if row["ms_per_step"] > 0 else None
     return {
         "robots": n,
+        "arm": env.config.arm,
         "steps_per_call": steps,
         "loop_overhead_ms_per_step": max(overheads, default=0.0),
         "parts": rows,
@@ -660,12 +788,23 @@ def run(plan: Plan, log: Callable[[str], None] = print) -> dict[str, Any]:
         env_same = [r for r in result["mjx_env"] if r["robots"] == plan.ppo_robots]
         if env_same:
             ppo["fraction_of_env_rate"] = ppo["env_steps_per_s"] / env_same[0]["env_steps_per_s"]
+        if plan.ppo_batched_runs > 1:
+            log(f"PPO, {plan.ppo_robots} robots x {plan.ppo_batched_runs} runs in one program ...")
+            result["ppo_batched"] = measure_ppo(plan, runs=plan.ppo_batched_runs)
+        if plan.ppo_before:
+            log("PPO as before one shuffle order per epoch (a permutation per leaf), 1 run and batched ...")
+            result["ppo_before"] = [measure_ppo(plan, per_leaf_shuffle=True)]
+            if plan.ppo_batched_runs > 1:
+                result["ppo_before"].append(measure_ppo(plan, runs=plan.ppo_batched_runs, per_leaf_shuffle=True))
+        if plan.ppo_processes and cpu_cores() > 1:
+            log(f"PPO, {plan.ppo_robots} robots, one run in each of {cpu_cores()} processes at once ...")
+            result["ppo_processes"] = measure_ppo_processes(plan, cpu_cores())
     else:
         result["ppo"] = SKIPPED_PPO
 
     log(f"profile, {plan.profile_robots} robots ...")
-    # The parts of the dynamic arm's step, and the kinematic (default) arm's whole step beside them.
-    result["profile"] = profile_parts(ReachEnv(ReachConfig(arm="dynamic")), plan)
+    # The default (kinematic) arm's step in parts, and the dynamic arm's physics stages beside them.
+    result["profile"] = profile_parts(ReachEnv(), plan)
 
     ref_rows = [r for r in result["mjx_env"] if r["robots"] == 1024] or result["mjx_env"][-1:]
     ref = ref_rows[0]
@@ -676,6 +815,8 @@ def run(plan: Plan, log: Callable[[str], None] = print) -> dict[str, Any]:
         "vs_cmujoco_multiprocess": ref["fraction_of_cmujoco_multiprocess"],
         "target_vs_cmujoco_limit": TARGET_VS_CMUJOCO,
         "cmujoco_limit_reached": ref["fraction_of_cmujoco_limit"] >= TARGET_VS_CMUJOCO,
+        # The same work: the kinematic arm's step against C MuJoCo's kinematics + Jacobian + solve.
+        "vs_cmujoco_kinematic_limit": ref["env_steps_per_s"] / cmj["kinematic_limit_steps_per_s"],
         "target_vs_pybullet": TARGET_VS_PYBULLET,
     }
     if isinstance(pyb, dict):
@@ -740,6 +881,18 @@ def to_markdown(r: dict[str, Any]) -> str:
     if isinstance(ppo, dict):
         what = f"PPO training, {_robots(ppo['robots'])} ({ppo['scenario']})"
         row(what, ppo["env_steps_per_s"], ppo["compile_s"], ppo["cores_busy"])
+        if "ppo_batched" in r:
+            b = r["ppo_batched"]
+            what = f"PPO training, {_robots(b['robots'])} x {b['runs']} runs in one program ({b['scenario']})"
+            row(what, b["env_steps_per_s"], b["compile_s"], b["cores_busy"])
+        for b in r.get("ppo_before", []):
+            runs = "" if b["runs"] == 1 else f" x {b['runs']} runs in one program"
+            what = f"PPO training, {_robots(b['robots'])}{runs}, before: a permutation per leaf"
+            row(what, b["env_steps_per_s"], b["compile_s"], b["cores_busy"])
+        if "ppo_processes" in r:
+            pp = r["ppo_processes"]
+            what = f"PPO training, {_robots(pp['robots'])}, 1 run in each of {pp['processes']} processes at once"
+            row(what, pp["env_steps_per_s"], busy=pp["cores_busy"])
     else:
         row("PPO training", ppo)
     row("C MuJoCo mj_step, 1 thread", cmj["single_thread_steps_per_s"], busy=1.0)
@@ -749,6 +902,15 @@ def to_markdown(r: dict[str, Any]) -> str:
         row(
             "C MuJoCo mujoco.rollout (stepping loop in C), 1 thread", cmj["rollout_single_thread_steps_per_s"], busy=1.0
         )
+    if "kinematic_single_thread_steps_per_s" in cmj:
+        row(
+            "C MuJoCo, the kinematic arm's work (mj_kinematics + mj_jacSite + 6x6 Cholesky solve), 1 thread",
+            cmj["kinematic_single_thread_steps_per_s"],
+            busy=1.0,
+        )
+        row(f"**C MuJoCo kinematic limit** (1 thread x {cmj['cores']} cores)", cmj["kinematic_limit_steps_per_s"])
+        twin = "C-MuJoCo twin env (MujocoReach: the same work, task math in numpy), 1 thread"
+        row(twin, cmj["twin_single_thread_steps_per_s"], busy=1.0)
     if isinstance(pyb, dict):
         row("PyBullet KukaGymEnv, 1 process, step() only", pyb["step_only_steps_per_s"], busy=1.0)
         what = f"PyBullet KukaGymEnv, 1 process, with resets + scripted grasps ({pyb['episodes_ended']} episodes ended)"
@@ -758,6 +920,18 @@ def to_markdown(r: dict[str, Any]) -> str:
     lines.append("")
     if "arms_kinematic_vs_dynamic" in r:
         lines += [f"Kinematic arm vs dynamic arm, side by side: **{r['arms_kinematic_vs_dynamic']:.2f}x**.", ""]
+    if isinstance(ppo, dict):
+        gains = [
+            f"{r[k][n]} {what} vs 1 run in one: **{r[k]['env_steps_per_s'] / ppo['env_steps_per_s']:.2f}x**"
+            for k, n, what in (("ppo_batched", "runs", "runs batched"), ("ppo_processes", "processes", "processes"))
+            if k in r
+        ]
+        for b in r.get("ppo_before", []):
+            now = ppo if b["runs"] == 1 else r["ppo_batched"]
+            speedup = now["env_steps_per_s"] / b["env_steps_per_s"]
+            gains.append(f"{b['runs']} run(s), now vs before (one shuffle order per epoch): **{speedup:.2f}x**")
+        if gains:
+            lines += [f"PPO training, side by side: {'; '.join(gains)}.", ""]
     if isinstance(ppo, dict):
         share = (
             f"; {100 * ppo['fraction_of_env_rate']:.0f} % of the bare env rate" if "fraction_of_env_rate" in ppo else ""
@@ -778,10 +952,12 @@ def to_markdown(r: dict[str, Any]) -> str:
     lines += [
         f"Ratios at {_robots(rat['robots'])}: MJX / C-MuJoCo limit = **{100 * rat['vs_cmujoco_limit']:.1f} %** "
         f"(target {100 * rat['target_vs_cmujoco_limit']:.0f} %; {100 * rat['vs_cmujoco_multiprocess']:.1f} % of the "
-        f"measured multi-process rate); MJX / PyBullet single process = {pb_text}.",
+        f"measured multi-process rate); MJX / C-MuJoCo kinematic limit (the same work) = "
+        f"**{100 * rat['vs_cmujoco_kinematic_limit']:.1f} %**; MJX / PyBullet single process = {pb_text}.",
         "",
-        f"Where the time goes at {_robots(prof['robots'])} (each part compiled alone, {prof['steps_per_call']} steps "
-        f"per call; loop overhead {prof['loop_overhead_ms_per_step']:.2f} ms/step subtracted):",
+        f"Where the time goes at {_robots(prof['robots'])}, {prof.get('arm', 'kinematic')} arm (each part compiled "
+        f"alone, {prof['steps_per_call']} steps per call; loop overhead "
+        f"{prof['loop_overhead_ms_per_step']:.2f} ms/step subtracted):",
         "",
         "| part | ms per batch step | share of batch step | env-steps/s if alone |",
         "|---|---:|---:|---:|",
@@ -796,7 +972,8 @@ def to_markdown(r: dict[str, Any]) -> str:
     labels = {
         "physics.sum_of_stages": "sum of the 5 physics stages timed alone",
         "physics.fwd_position.sum_of_stages": "sum of the fwd_position stages timed alone",
-        "task_rest": "rest of env step (observation, reward, perturbation noise) = env - physics - IK",
+        "task_rest": "rest of env step (observation, reward, perturbation noise) = env - "
+        + ("kinematic arm step" if prof.get("arm", "kinematic") == "kinematic" else "physics - IK"),
         "auto_reset": "auto-reset and finite checks = batch - env",
     }
     for key, ms in prof["derived_ms_per_step"].items():

@@ -180,15 +180,9 @@ class PPO:
 
         def epoch(carry: Any, key: jax.Array) -> tuple[Any, dict[str, jax.Array]]:
             k_perm, k_grad = jax.random.split(key)
-            order = shuffle_order(k_perm, data)
-            shuffled = jax.tree.map(
-                lambda x: jnp.take(x, order, axis=0, unique_indices=True).reshape(
-                    (cfg.num_minibatches, -1) + x.shape[1:]
-                ),
-                data,
-            )
             keys = jax.random.split(k_grad, cfg.num_minibatches)
-            return jax.lax.scan(functools.partial(self._minibatch, scale=scale), carry, (shuffled, keys))
+            minibatches = self._minibatches(k_perm, data)
+            return jax.lax.scan(functools.partial(self._minibatch, scale=scale), carry, (minibatches, keys))
 
         scale = jnp.ones((), jnp.float32)
         if cfg.anneal_learning_rate:
@@ -216,6 +210,16 @@ class PPO:
             updates=ts.updates + 1,
         )
         return ts, metrics
+
+    def _minibatches(self, key: jax.Array, data: Any) -> Any:
+        """The transitions of `data` in a random order, cut into `num_minibatches` (a leading axis)."""
+        order = shuffle_order(key, data)
+        return jax.tree.map(
+            lambda x: jnp.take(x, order, axis=0, unique_indices=True).reshape(
+                (self.config.num_minibatches, -1) + x.shape[1:]
+            ),
+            data,
+        )
 
     def _minibatch(
         self, carry: Any, batch: tuple[Any, jax.Array], scale: jax.Array
