@@ -122,6 +122,18 @@ def add_arm_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_observation_option(parser: argparse.ArgumentParser) -> None:
+    """--observation: the paper's 9 sensed values, or those with the last action and displacement."""
+    from kuka_mjx.envs.reach import OBSERVATIONS
+
+    parser.add_argument(
+        "--observation",
+        choices=OBSERVATIONS,
+        help="paper: the original's 9 observations; history: + the last action sent and the sensed gripper "
+        "displacement since the step before, so a robot can infer its own error (default paper)",
+    )
+
+
 def joint_speed(text: str) -> tuple[float, ...]:
     """argparse type: a named set of joint speed caps (envs.reach.JOINT_SPEEDS) as its rad/s values."""
     from kuka_mjx.envs.reach import JOINT_SPEEDS

@@ -13,7 +13,7 @@ import pytest
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs import ik
 from kuka_mjx.envs.mujoco_reach import MujocoReach, robot_perturbation
-from kuka_mjx.envs.reach import OBS_SIZE, believed_pose
+from kuka_mjx.envs.reach import OBS_SIZE, ReachEnv, believed_pose
 
 STEPS = 200
 ROBOTS = pert.DEFAULT_ROBOTS
@@ -223,3 +223,29 @@ def test_gv_scales_each_joint_within_its_range_in_both_simulators(env, env_reset
     ratios.append((dq / dq_clean)[np.abs(dq) < cap])
     for r in ratios:
         assert r.size >= 4 and np.all((r > 1 + m - 1e-4) & (r < 1 + 2 * m + 1e-4)) and r.std() > 1e-3, r
+
+
+@pytest.fixture(scope="module")
+def history_env():
+    """The reach task with the "history" observation (issue 12): 9 sensed + last action + displacement."""
+    from kuka_mjx.envs.reach import ReachConfig
+
+    env = ReachEnv(ReachConfig(observation="history"))
+    return env, jax.jit(env.step)
+
+
+@pytest.mark.parametrize("scenario, robot", [("OF5", ROBOTS - 1), ("DI2", ROBOTS - 1)])
+def test_history_observation_twins_agree_and_follow_its_formula(history_env, scenario, robot):
+    env, step = history_env
+    assert env.observation_size == 9 + env.action_size + 3
+    run = _twin_runs(env, None, step, scenario, robot)
+    _assert_twins_agree(run)  # the 16 observations too, in both simulators
+    obs, actions = run["obs_mjx"], run["actions"]
+    # The last action as sent (clipped), and the sensed gripper's displacement since the step before.
+    np.testing.assert_allclose(obs[:, 9:13], np.clip(actions, -1.0, 1.0), atol=1e-7)
+    np.testing.assert_allclose(obs[1:, 13:16], obs[1:, :3] - obs[:-1, :3], atol=1e-6)
+    p = jax.tree.map(lambda x: x[robot], pert.scenario(scenario, ROBOTS).stacked(OBS_SIZE))
+    at_reset = _reset_at(env)(jax.random.PRNGKey(0), p).obs
+    sim = MujocoReach(env.config, scenario, robot, robots=ROBOTS)
+    for first in (np.asarray(at_reset), sim.reset(seed=1)):  # nothing sent yet, nothing moved
+        assert first.shape == (16,) and not first[9:].any()

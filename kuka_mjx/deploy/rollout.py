@@ -76,7 +76,7 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
 
 def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachConfig:
     """The task the policy was trained on (policy.json "env"), checked against the policy's sizes."""
-    from kuka_mjx.envs.reach import ACTION_MODES, OBS_SIZE, ReachConfig
+    from kuka_mjx.envs.reach import ACTION_MODES, OBSERVATIONS, ReachConfig
 
     # config.json nests the task's config under "env" (flat before issue 15)
     run_env = run_config.get("env") if isinstance(run_config.get("env"), dict) else run_config
@@ -92,9 +92,12 @@ def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachCo
         raise RolloutError(f"policy.json 'env' is not a task config ({e}); re-export the policy") from e
     if config.action_mode not in ACTION_MODES:
         raise RolloutError(f"policy.json has unknown action_mode {config.action_mode!r}; re-export the policy")
-    if policy.observation_size != OBS_SIZE:
+    if config.observation not in OBSERVATIONS:
+        raise RolloutError(f"policy.json has unknown observation {config.observation!r}; re-export the policy")
+    if policy.observation_size != config.observation_size:
         raise RolloutError(
-            f"policy takes {policy.observation_size} observations but the reach task gives {OBS_SIZE}; "
+            f"policy takes {policy.observation_size} observations but the reach task "
+            f"({config.observation!r} observation) gives {config.observation_size}; "
             "export a policy trained on this task"
         )
     if policy.action_size != config.action_size:

@@ -57,6 +57,7 @@ from kuka_mjx.envs.reach import (
     position_control,
     rate_limit,
     reward_fn,
+    with_history,
     yaw_quat,
 )
 
@@ -124,11 +125,12 @@ class MujocoReach:
         self.ctrl_read = self.home_qpos.copy()  # the servo setpoints, in readings (dynamic arm)
         self.obs_history = np.zeros((pert.MAX_DELAY + 1, OBS_SIZE))
         self.action_history = np.zeros((pert.MAX_DELAY + 1, self.config.action_size))
+        self.last_sensed = np.zeros(OBS_SIZE)  # the "history" observation's previous sensed values
         self.reset()
 
     @property
     def observation_size(self) -> int:
-        return OBS_SIZE
+        return self.config.observation_size
 
     @property
     def action_size(self) -> int:
@@ -185,11 +187,12 @@ class MujocoReach:
         obs = self._observe()
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
         self.action_history = np.zeros_like(self.action_history)
-        return obs
+        return self._with_history(obs, np.zeros(self.action_size))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         """One control step: command -> IK -> physics -> observation, reward, done."""
         cfg, m, d, p = self.config, self.model, self.data, self.perturbation
+        sent = np.asarray(action, np.float64)
         action, self.action_history = delay_line(
             self.action_history, np.asarray(action, np.float64), p.act_delay, self.steps, np
         )
@@ -228,7 +231,15 @@ class MujocoReach:
         truncated = not success and self.steps >= cfg.max_episode_steps
         info = {"distance": distance, "success": success, "truncated": truncated, "steps": self.steps}
         obs, self.obs_history = delay_line(self.obs_history, self._observe(), p.obs_delay, self.steps, np)
-        return obs, float(reward), success or truncated, info
+        return self._with_history(obs, sent), float(reward), success or truncated, info
+
+    def _with_history(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
+        """The observation of the task's kind: `sensed` as it is, or with the history (reach.with_history)."""
+        if self.config.observation != "history":
+            return sensed
+        last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet
+        self.last_sensed = sensed
+        return with_history(sensed, sent, last, np)
 
     def _believed_base(self) -> dict[str, np.ndarray]:
         """The poses as the robot's kinematics place them: this model's true ones less the base offset."""

@@ -52,6 +52,8 @@ ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 ArmModel = Literal["kinematic", "dynamic"]
 ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
+Observation = Literal["paper", "history"]
+OBSERVATIONS: tuple[str, ...] = ("paper", "history")
 # Gripper pointing straight down with zero yaw: a half turn about the world y axis.
 GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
@@ -63,7 +65,8 @@ ORIGINAL_POSITION_GAIN = 0.3
 JOINT_SPEEDS = {"original": ORIGINAL_MAX_JOINT_SPEED, "rated": IIWA14_MAX_JOINT_SPEED}
 # The original's initial joint pose (PyBullet kuka.py), gripper down.
 PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
-OBS_SIZE = 9  # the length of observe()'s vector: the task owns it, perturbations are sized by it
+OBS_SIZE = 9  # the length of observe()'s vector: what the robot senses, and what sensing errors corrupt
+HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation adds (with the last action)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +74,10 @@ class ReachConfig:
     """Everything that defines the task. Defaults reproduce the original environment."""
 
     action_mode: ActionMode = "full"  # "full": [dx, dy, dz, dyaw]; "xy-descend": [dx, dy], z falls
+    # "paper": the original's 9 sensed values. "history": those, the action the policy sent last and
+    # the sensed gripper displacement since the step before (issue 12): with them a robot can infer
+    # an error in what it does (OF/OV) online, without privileged information.
+    observation: Observation = "paper"
     max_episode_steps: int = 1200
     action_repeat: int = 1  # physics steps (240 Hz) per control step
     max_step: float = 0.005  # metres per step at |action| = 1 (the original's dv)
@@ -108,6 +115,10 @@ class ReachConfig:
     def action_size(self) -> int:
         return 4 if self.action_mode == "full" else 2
 
+    @property
+    def observation_size(self) -> int:
+        return OBS_SIZE + (self.action_size + HISTORY_SIZE if self.observation == "history" else 0)
+
 
 def default_config() -> ReachConfig:
     return ReachConfig()
@@ -122,6 +133,8 @@ class ReachEnv(Env):
             raise ValueError(f"unknown action mode {self.config.action_mode!r}; expected one of {ACTION_MODES}")
         if self.config.arm not in ARM_MODELS:
             raise ValueError(f"unknown arm {self.config.arm!r}; expected one of {ARM_MODELS}")
+        if self.config.observation not in OBSERVATIONS:
+            raise ValueError(f"unknown observation {self.config.observation!r}; expected one of {OBSERVATIONS}")
         self.mj_model = load_model()
         self.mjx_model = mjx.put_model(self.mj_model)
         self.ids = SceneIds.of(self.mj_model)
@@ -136,6 +149,11 @@ class ReachEnv(Env):
 
     @property
     def observation_size(self) -> int:
+        return self.config.observation_size
+
+    @property
+    def sensor_size(self) -> int:
+        """The sensed observations (the first OBS_SIZE of every observation): what IF/IV corrupt."""
         return OBS_SIZE
 
     @property
@@ -186,6 +204,9 @@ class ReachEnv(Env):
             "obs_history": jnp.broadcast_to(obs, (pert.MAX_DELAY + 1, *obs.shape)),
             "action_history": jnp.zeros((pert.MAX_DELAY + 1, self.action_size)),
         }
+        if self.config.observation == "history":  # nothing sent yet, nothing moved
+            info["last_sensed"] = obs
+            obs = with_history(obs, jnp.zeros(self.action_size), obs, jnp)
         metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -199,6 +220,7 @@ class ReachEnv(Env):
         p = info["perturbation"]
         in_use = pert.in_use(p) if in_use is None else in_use
         rng, k_act, k_obs = jax.random.split(info["rng"], 3)
+        sent = action  # what the policy sent (a history observation records it, not its delayed copy)
         action, action_history = _maybe(
             in_use["delay"],
             lambda: delay_line(info["action_history"], action, p.act_delay, info["steps"], jnp),
@@ -233,6 +255,10 @@ class ReachEnv(Env):
         obs, info["obs_history"] = _maybe(
             in_use["delay"], lambda: delay_line(history, obs, p.obs_delay, steps, jnp), (obs, history)
         )
+        if cfg.observation == "history":
+            sensed = obs
+            obs = with_history(sensed, sent, info["last_sensed"], jnp)
+            info["last_sensed"] = sensed
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
@@ -546,6 +572,16 @@ def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) ->
     rel = s["gripper_rot"].T @ (block_pos - s["gripper_pos"])
     rel_yaw = xp.arctan2(xp.sin(block_yaw - yaw), xp.cos(block_yaw - yaw))
     return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
+
+
+def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:
+    """The "history" observation: the OBS_SIZE `sensed` values, the action the policy sent last
+    (clipped, as the env applies it) and the sensed gripper displacement since the step before.
+
+    All three are what the robot itself saw and did (sensing errors and delays included), so a
+    policy can compare what it asked for with what it saw happen.
+    """
+    return xp.concatenate([sensed, xp.clip(sent, -1.0, 1.0), sensed[:HISTORY_SIZE] - last_sensed[:HISTORY_SIZE]])
 
 
 def sample_block(config: ReachConfig, rng: jax.Array) -> tuple[jax.Array, jax.Array]:

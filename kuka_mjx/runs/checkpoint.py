@@ -306,7 +306,7 @@ def restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainSta
 def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
     """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
     abstract = jax.eval_shape(
-        algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.observation_size)
+        algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.sensor_size)
     )
     return restore_newest(run_dir, manager(run_dir), abstract, resume=False)
 

@@ -103,9 +103,7 @@ def _train_locked(
         if resume:
             verified_step(r.path)  # before manager() creates checkpoints/ in a directory without one
     algo, init, update, evaluate = _compiled(cfg.static_key())
-    perts = jax.tree.map(
-        lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.observation_size) for c in configs]
-    )
+    perts = jax.tree.map(lambda *xs: jnp.stack(xs), *[c.make_scenario().stacked(algo.env.sensor_size) for c in configs])
     keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
 
     t_start = time.perf_counter()

@@ -53,6 +53,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="episode time limit in control steps (default 1200)",
     )
     cli.add_arm_options(p)
+    cli.add_observation_option(p)
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
@@ -83,6 +84,7 @@ _OPTION_FIELDS = {
     "eval_episodes": "eval_episodes",
     "max_episode_steps": "max_episode_steps",
     "arm": "arm",
+    "observation": "observation",
     "joint_speed": "max_joint_speed",
 }
 

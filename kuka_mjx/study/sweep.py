@@ -487,6 +487,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="episode time limit in control steps (default 1200)",
     )
     cli.add_arm_options(p)
+    cli.add_observation_option(p)
     cli.add_magnitudes_option(p)
     p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
     p.add_argument(
@@ -544,6 +545,7 @@ _OPTION_FIELDS = {
     "robots": "robots",
     "max_episode_steps": "max_episode_steps",
     "arm": "arm",
+    "observation": "observation",
     "joint_speed": "max_joint_speed",
     "magnitudes": "magnitudes",
     "eval_every": "eval_every",

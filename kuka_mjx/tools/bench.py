@@ -389,7 +389,7 @@ def measure_pybullet(plan: Plan, seed: int = 0) -> dict[str, Any] | str:
 
 def measure_env(env: ReachEnv, robots: int, plan: Plan, seed: int = 0) -> dict[str, Any]:
     """Env-steps/s of `the training env's step` with random actions, `plan.env_steps` steps per call."""
-    batch = training_env(env, scenario_for(robots).stacked(env.observation_size))
+    batch = training_env(env, scenario_for(robots).stacked(env.sensor_size))
     k_reset, k_act = jax.random.split(jax.random.PRNGKey(seed))
     state = _block(jax.jit(batch.reset)(k_reset))
     # Drawn once outside the timed program, so the figure is the env's, not the RNG's.
@@ -451,7 +451,7 @@ def measure_ppo(
     if per_leaf_shuffle:
         algo = PerLeafShufflePPO(cfg.ppo, algo.env, cfg.eval_episodes, cfg.total_steps)
     construct_s = time.perf_counter() - t0
-    stack = [c.make_scenario().stacked(algo.env.observation_size) for c in configs]
+    stack = [c.make_scenario().stacked(algo.env.sensor_size) for c in configs]
     perts = jax.tree.map(lambda *xs: jnp.stack(xs), *stack)
     keys = jnp.stack([jax.random.PRNGKey(c.seed) for c in configs])
     t1 = time.perf_counter()
@@ -578,7 +578,7 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
     """
     n, steps = plan.profile_robots, plan.profile_steps
     m = env.mjx_model
-    batch = training_env(env, scenario_for(n).stacked(env.observation_size))
+    batch = training_env(env, scenario_for(n).stacked(env.sensor_size))
     k_reset, k_act = jax.random.split(jax.random.PRNGKey(seed))
     state = _block(jax.jit(batch.reset)(k_reset))
     action = jax.random.uniform(k_act, (n, env.action_size), minval=-1.0, maxval=1.0)
@@ -678,7 +678,7 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
         rows[key] = {"label": label, "ms_per_step": max(ms - base_ms, 0.0), "compile_s": compile_s}
     # ReachEnv.step carries fewer info/metrics fields than the wrappers add: its own state. The
     # batch-wide in_use flags, as RobotBatch passes them (per-robot flags would run every branch).
-    perts = scenario_for(n).stacked(env.observation_size)
+    perts = scenario_for(n).stacked(env.sensor_size)
     in_use = pert.in_use(perts)
     env_step = jax.vmap(lambda s, a: env.step(s, a, in_use))
     env_state = (
