@@ -130,7 +130,8 @@ def add_observation_option(parser: argparse.ArgumentParser) -> None:
         "--observation",
         choices=OBSERVATIONS,
         help="paper: the original's 9 observations; history: + the last action sent and the sensed gripper "
-        "displacement since the step before, so a robot can infer its own error (default paper)",
+        "displacement since the step before, so a robot can infer its own error; oracle: + its true mean "
+        "command and sensing errors (privileged: an upper bound) (default paper)",
     )
 
 

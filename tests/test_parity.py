@@ -249,3 +249,17 @@ def test_history_observation_twins_agree_and_follow_its_formula(history_env, sce
     sim = MujocoReach(env.config, scenario, robot, robots=ROBOTS)
     for first in (np.asarray(at_reset), sim.reset(seed=1)):  # nothing sent yet, nothing moved
         assert first.shape == (16,) and not first[9:].any()
+
+
+@pytest.mark.parametrize("scenario, robot", [("OF5", ROBOTS - 1), ("IF5", ROBOTS - 1), ("IF5", 0)])
+def test_oracle_observation_is_the_true_error_in_both_simulators(scenario, robot):
+    from kuka_mjx.envs.reach import ReachConfig
+
+    env = ReachEnv(ReachConfig(observation="oracle"))
+    assert env.observation_size == 9 + 3 + 9
+    run = _twin_runs(env, None, jax.jit(env.step), scenario, robot)
+    _assert_twins_agree(run)
+    p = jax.tree.map(lambda x: np.asarray(x[robot]), pert.scenario(scenario, ROBOTS).stacked(OBS_SIZE))
+    expected = np.concatenate([p.act_offset, p.obs_offset])  # fixed kinds: the offsets themselves
+    np.testing.assert_allclose(run["obs_mjx"][:, 9:], np.broadcast_to(expected, (STEPS, 12)), atol=1e-9)
+    assert (np.abs(expected).max() > 0) == (robot == ROBOTS - 1)  # the perturbed robot's, a clean one's 0

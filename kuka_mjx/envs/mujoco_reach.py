@@ -58,6 +58,7 @@ from kuka_mjx.envs.reach import (
     rate_limit,
     reward_fn,
     with_history,
+    with_oracle,
     yaw_quat,
 )
 
@@ -187,7 +188,7 @@ class MujocoReach:
         obs = self._observe()
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
         self.action_history = np.zeros_like(self.action_history)
-        return self._with_history(obs, np.zeros(self.action_size))
+        return self._augment(obs, np.zeros(self.action_size))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, dict[str, Any]]:
         """One control step: command -> IK -> physics -> observation, reward, done."""
@@ -231,10 +232,13 @@ class MujocoReach:
         truncated = not success and self.steps >= cfg.max_episode_steps
         info = {"distance": distance, "success": success, "truncated": truncated, "steps": self.steps}
         obs, self.obs_history = delay_line(self.obs_history, self._observe(), p.obs_delay, self.steps, np)
-        return self._with_history(obs, sent), float(reward), success or truncated, info
+        return self._augment(obs, sent), float(reward), success or truncated, info
 
-    def _with_history(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
-        """The observation of the task's kind: `sensed` as it is, or with the history (reach.with_history)."""
+    def _augment(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
+        """The observation of the task's kind: `sensed` as it is, with the history (reach.with_history)
+        or with the robot's true errors (reach.with_oracle)."""
+        if self.config.observation == "oracle":
+            return with_oracle(sensed, self.perturbation, np)
         if self.config.observation != "history":
             return sensed
         last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet

@@ -52,8 +52,8 @@ ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 ArmModel = Literal["kinematic", "dynamic"]
 ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
-Observation = Literal["paper", "history"]
-OBSERVATIONS: tuple[str, ...] = ("paper", "history")
+Observation = Literal["paper", "history", "oracle"]
+OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle")
 # Gripper pointing straight down with zero yaw: a half turn about the world y axis.
 GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
@@ -67,6 +67,7 @@ JOINT_SPEEDS = {"original": ORIGINAL_MAX_JOINT_SPEED, "rated": IIWA14_MAX_JOINT_
 PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
 OBS_SIZE = 9  # the length of observe()'s vector: what the robot senses, and what sensing errors corrupt
 HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation adds (with the last action)
+ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +77,8 @@ class ReachConfig:
     action_mode: ActionMode = "full"  # "full": [dx, dy, dz, dyaw]; "xy-descend": [dx, dy], z falls
     # "paper": the original's 9 sensed values. "history": those, the action the policy sent last and
     # the sensed gripper displacement since the step before (issue 12): with them a robot can infer
-    # an error in what it does (OF/OV) online, without privileged information.
+    # an error in what it does (OF/OV) online, without privileged information. "oracle": the 9 and
+    # the robot's true mean command and sensing errors, which no deployed robot knows: an upper bound.
     observation: Observation = "paper"
     max_episode_steps: int = 1200
     action_repeat: int = 1  # physics steps (240 Hz) per control step
@@ -117,7 +119,8 @@ class ReachConfig:
 
     @property
     def observation_size(self) -> int:
-        return OBS_SIZE + (self.action_size + HISTORY_SIZE if self.observation == "history" else 0)
+        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE}
+        return OBS_SIZE + extra[self.observation]
 
 
 def default_config() -> ReachConfig:
@@ -207,6 +210,8 @@ class ReachEnv(Env):
         if self.config.observation == "history":  # nothing sent yet, nothing moved
             info["last_sensed"] = obs
             obs = with_history(obs, jnp.zeros(self.action_size), obs, jnp)
+        elif self.config.observation == "oracle":
+            obs = with_oracle(obs, perturbation, jnp)
         metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -259,6 +264,8 @@ class ReachEnv(Env):
             sensed = obs
             obs = with_history(sensed, sent, info["last_sensed"], jnp)
             info["last_sensed"] = sensed
+        elif cfg.observation == "oracle":
+            obs = with_oracle(obs, p, jnp)
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
@@ -582,6 +589,15 @@ def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:
     policy can compare what it asked for with what it saw happen.
     """
     return xp.concatenate([sensed, xp.clip(sent, -1.0, 1.0), sensed[:HISTORY_SIZE] - last_sensed[:HISTORY_SIZE]])
+
+
+def with_oracle(sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
+    """The "oracle" observation: the OBS_SIZE `sensed` values and the robot's true mean errors, on
+    its commanded displacement (3, metres) and on its observations (OBS_SIZE): privileged
+    information no deployed robot has, the upper bound for the methods that must infer it."""
+    command = p.act_offset + 0.5 * (p.act_noise_low + p.act_noise_high)
+    sensing = p.obs_offset + 0.5 * (p.obs_noise_low + p.obs_noise_high)
+    return xp.concatenate([sensed, xp.asarray(command, sensed.dtype), xp.asarray(sensing, sensed.dtype)])
 
 
 def sample_block(config: ReachConfig, rng: jax.Array) -> tuple[jax.Array, jax.Array]:
