@@ -24,7 +24,7 @@ TINY = dataclasses.replace(
     profile_robots=2,
     profile_steps=2,
     profile_seconds=0.05,
-    profile_only=("physics.fwd_actuation", "physics.euler", "ik"),
+    profile_only=("physics.fwd_actuation", "physics.euler", "ik", "kinematics_batched_model"),
     ppo=False,
 )
 

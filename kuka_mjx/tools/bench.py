@@ -627,12 +627,27 @@ def profile_parts(env: ReachEnv, plan: Plan, seed: int = 0) -> dict[str, Any]:
     def crb_factor(d: mjx.Data) -> mjx.Data:
         return jax.vmap(lambda d: mjx.factor_m(m, mjx.crb(m, d)))(d)
 
+    # Issue 13: a base calibration error as model data (each robot its own body_pos, MuJoCo
+    # Playground's domain-randomisation pattern) instead of BF's offset on the fingertip.
+    base = mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, "base")
+    body_pos = jnp.broadcast_to(m.body_pos, (n, *m.body_pos.shape)).at[:, base, :2].add(0.005)
+    per_robot_model = m.tree_replace({"body_pos": body_pos})
+    model_axes = jax.tree.map(lambda _: None, m).tree_replace({"body_pos": 0})
+
+    def kinematics_batched_model(d: mjx.Data) -> mjx.Data:
+        return jax.vmap(mjx.kinematics, in_axes=(model_axes, 0))(per_robot_model, d)
+
     # (key, label, function of the batched data) — stages in the order _physics_step runs them.
     data_parts: list[tuple[str, str, Callable[[mjx.Data], mjx.Data]]] = [
         ("physics.fwd_actuation", "mjx.fwd_actuation", stage(mjx.fwd_actuation)),
         ("physics.fwd_acceleration", "mjx.fwd_acceleration", acceleration),
         ("physics.euler", "mjx.euler", euler),
         ("physics.kinematics", "mjx.kinematics (in fwd_position)", stage(mjx.kinematics)),
+        (
+            "kinematics_batched_model",
+            "mjx.kinematics on a per-robot model (base position as model data, not BF's offset)",
+            kinematics_batched_model,
+        ),
         ("physics.com_pos", "mjx.com_pos (in fwd_position)", stage(mjx.com_pos)),
         ("physics.camlight", "mjx.camlight (in fwd_position; 2 cameras, 2 lights)", stage(mjx.camlight)),
         ("physics.crb_factor_m", "mjx.crb + factor_m (in fwd_position)", crb_factor),
