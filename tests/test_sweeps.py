@@ -245,10 +245,11 @@ def test_out_dir_that_is_not_a_sweep_is_refused(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     code, _, stderr = cli(["--scenarios", "base", "--seeds", "0", *TINY_SWEEP_ARGS, "--out", str(tmp_path)])
     assert code == 2 and "not a sweep directory" in stderr and "notes.txt" in stderr
-    # a directory holding only run directories and a report is a sweep directory
+    # a directory holding only run directories, a report and the re-evaluations it reads is a sweep directory
     (tmp_path / "notes.txt").unlink()
     (tmp_path / "base-s7").mkdir()
     (tmp_path / "REPORT.md").write_text("")
+    (tmp_path / "evaluations.json").write_text("[]")  # README: evaluate --json DIR/evaluations.json, then resume
     sweep.check_out_dir(tmp_path)
 
 

@@ -45,8 +45,9 @@ from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
 from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, lock_runs, remove_run_files
 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
-# What sweeps.report writes next to the runs; anything else makes a directory "not a sweep".
-REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png)$")
+# What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
+# kuka_mjx.evaluate --json DIR/evaluations.json); anything else makes a directory "not a sweep".
+REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
