@@ -53,12 +53,11 @@ from kuka_mjx.envs.reach import (
     home_qpos,
     ik_joint_step,
     load_model,
+    observation_of,
     observe,
     position_control,
     rate_limit,
     reward_fn,
-    with_history,
-    with_oracle,
     yaw_quat,
 )
 
@@ -194,9 +193,7 @@ class MujocoReach:
         """One control step: command -> IK -> physics -> observation, reward, done."""
         cfg, m, d, p = self.config, self.model, self.data, self.perturbation
         sent = np.asarray(action, np.float64)
-        action, self.action_history = delay_line(
-            self.action_history, np.asarray(action, np.float64), p.act_delay, self.steps, np
-        )
+        action, self.action_history = delay_line(self.action_history, sent, p.act_delay, self.steps, np)
         dxyz, dyaw = displacement(cfg, action, np)
         dxyz = p.corrupt_displacement(dxyz, self.rng)
         self.target, target_yaw = advance_target(cfg, self.target, self.target_yaw, dxyz, dyaw, np)
@@ -235,15 +232,10 @@ class MujocoReach:
         return self._augment(obs, sent), float(reward), success or truncated, info
 
     def _augment(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
-        """The observation of the task's kind: `sensed` as it is, with the history (reach.with_history)
-        or with the robot's true errors (reach.with_oracle)."""
-        if self.config.observation == "oracle":
-            return with_oracle(sensed, self.perturbation, np)
-        if self.config.observation != "history":
-            return sensed
+        """The observation of the task's kind (reach.observation_of), from the `sensed` values."""
         last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet
         self.last_sensed = sensed
-        return with_history(sensed, sent, last, np)
+        return observation_of(self.config, sensed, sent, last, self.perturbation, np)
 
     def _believed_base(self) -> dict[str, np.ndarray]:
         """The poses as the robot's kinematics place them: this model's true ones less the base offset."""

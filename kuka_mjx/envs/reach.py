@@ -207,11 +207,10 @@ class ReachEnv(Env):
             "obs_history": jnp.broadcast_to(obs, (pert.MAX_DELAY + 1, *obs.shape)),
             "action_history": jnp.zeros((pert.MAX_DELAY + 1, self.action_size)),
         }
-        if self.config.observation == "history":  # nothing sent yet, nothing moved
+        if self.config.observation == "history":
             info["last_sensed"] = obs
-            obs = with_history(obs, jnp.zeros(self.action_size), obs, jnp)
-        elif self.config.observation == "oracle":
-            obs = with_oracle(obs, perturbation, jnp)
+        # Nothing sent yet, nothing moved: the history's action and displacement start at zero.
+        obs = observation_of(self.config, obs, jnp.zeros(self.action_size), obs, perturbation, jnp)
         metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -260,12 +259,10 @@ class ReachEnv(Env):
         obs, info["obs_history"] = _maybe(
             in_use["delay"], lambda: delay_line(history, obs, p.obs_delay, steps, jnp), (obs, history)
         )
+        sensed = obs
+        obs = observation_of(cfg, sensed, sent, info.get("last_sensed"), p, jnp)
         if cfg.observation == "history":
-            sensed = obs
-            obs = with_history(sensed, sent, info["last_sensed"], jnp)
             info["last_sensed"] = sensed
-        elif cfg.observation == "oracle":
-            obs = with_oracle(obs, p, jnp)
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
@@ -579,6 +576,17 @@ def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) ->
     rel = s["gripper_rot"].T @ (block_pos - s["gripper_pos"])
     rel_yaw = xp.arctan2(xp.sin(block_yaw - yaw), xp.cos(block_yaw - yaw))
     return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
+
+
+def observation_of(config: ReachConfig, sensed: Any, sent: Any, last_sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
+    """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
+    them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
+    the sensed values of the step before), or with the robot's true errors (`p`, "oracle")."""
+    if config.observation == "history":
+        return with_history(sensed, sent, last_sensed, xp)
+    if config.observation == "oracle":
+        return with_oracle(sensed, p, xp)
+    return sensed
 
 
 def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:

@@ -96,8 +96,8 @@ class AutoReset(Wrapper):
         # Everything an episode starts afresh; the perturbation and the rng carry on.
         core = ("target", "target_yaw", "block_pos", "block_yaw", "steps")
         core += ("encoder_error", "obs_history", "action_history")  # issue 13's kinds: readings, latency buffers
-        data = jax.tree.map(pick, fresh.pipeline_state, data)
         core += ("last_sensed",) if "last_sensed" in info else ()  # the "history" observation's
+        data = jax.tree.map(pick, fresh.pipeline_state, data)
         for k in core:
             info[k] = pick(fresh.info[k], info[k])
         info["score"] = jnp.where(restart, 0.0, score)

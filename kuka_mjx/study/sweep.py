@@ -5,8 +5,8 @@ A sweep is a results directory holding one run directory per (scenario, seed), n
 Runs go through `train_runs` in groups of up to `batch`: seed, scenario and magnitude are
 data on the leading run axis, so one compiled program trains a whole group, whatever its
 mix of scenarios. On a 2-core CPU one process keeps about 1.4 cores busy however many runs
-it batches (BENCHMARKS.md: 1, 5 and 13 runs train at the same env-steps/s), while two
-processes side by side train 1.5x as fast as one: that is the "processes" backend.
+it batches (BENCHMARKS.md: 17 runs batched train 1.09x as fast as one run), while two
+processes side by side train 1.54x as fast as one: that is the "processes" backend.
 
 Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run
 directory left by an interrupted sweep is cleared and that run restarts from scratch: runs
@@ -359,13 +359,13 @@ def _run_processes(groups: list[list[Run]], workers: int, progress: _Progress, l
     """Each group in one of `workers` local processes, as `_run_ray` does with Ray tasks."""
     # Spawned, not forked: a forked child would inherit this process's JAX runtime and threads.
     context = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(min(workers, len(groups)), mp_context=context) as pool:
+    workers = min(workers, len(groups))
+    with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context) as pool:
         pending = {}
         for i, group in enumerate(groups, 1):
             future = pool.submit(train_group_packed, [r.config for r in group], [r.name for r in group])
             pending[future] = (i, group)
-            log(f"group {i}/{len(groups)}: queued for {min(workers, len(groups))} worker process(es): "
-                f"{', '.join(r.name for r in group)}")  # fmt: skip
+            log(f"group {i}/{len(groups)}: queued for {workers} worker process(es): {', '.join(r.name for r in group)}")
         finished = ((*pending[f], f.result) for f in concurrent.futures.as_completed(pending))
         _gather(finished, len(groups), "worker", progress, log)
 

@@ -260,6 +260,23 @@ def twin_rate(seconds: float, seed: int = 0) -> float:
             return steps / elapsed
 
 
+def _at_once(worker: Callable[..., None], processes: int, *args: Any) -> list[Any]:
+    """What `worker(barrier, queue, *args, i)` puts on the queue, from `processes` processes at once.
+
+    Each worker waits on the barrier once it is ready, so all time the same seconds. Spawned, not
+    forked: forking a process that has started JAX's thread pools is unsafe.
+    """
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(processes), ctx.Queue()
+    procs = [ctx.Process(target=worker, args=(barrier, queue, *args, i)) for i in range(processes)]
+    for p in procs:
+        p.start()
+    results = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return results
+
+
 def _cmujoco_worker(barrier: Any, queue: Any, seconds: float, seed: int) -> None:
     # Everything is imported before the barrier, so all processes step at the same time.
     barrier.wait()
@@ -267,19 +284,8 @@ def _cmujoco_worker(barrier: Any, queue: Any, seconds: float, seed: int) -> None
 
 
 def cmujoco_multiprocess_rate(processes: int, seconds: float) -> float:
-    """Total mj_step/s of `processes` processes stepping at once (checks the x cores assumption).
-
-    Spawned, not forked: forking a process that has started JAX's thread pools is unsafe.
-    """
-    ctx = mp.get_context("spawn")
-    barrier, queue = ctx.Barrier(processes), ctx.Queue()
-    procs = [ctx.Process(target=_cmujoco_worker, args=(barrier, queue, seconds, i)) for i in range(processes)]
-    for p in procs:
-        p.start()
-    results = [queue.get() for _ in procs]
-    for p in procs:
-        p.join()
-    return sum(steps / elapsed for steps, elapsed in results)
+    """Total mj_step/s of `processes` processes stepping at once (checks the x cores assumption)."""
+    return sum(steps / elapsed for steps, elapsed in _at_once(_cmujoco_worker, processes, seconds))
 
 
 def measure_cmujoco(plan: Plan) -> dict[str, Any]:
@@ -496,15 +502,8 @@ def _ppo_worker(barrier: Any, queue: Any, plan: Plan, seed: int) -> None:
 
 def measure_ppo_processes(plan: Plan, processes: int) -> dict[str, Any]:
     """One training run in each of `processes` processes at once (sweeps.run --backend processes):
-    their summed env-steps/s, timed over the same seconds (spawned: JAX must not be forked)."""
-    ctx = mp.get_context("spawn")
-    barrier, queue = ctx.Barrier(processes), ctx.Queue()
-    procs = [ctx.Process(target=_ppo_worker, args=(barrier, queue, plan, i)) for i in range(processes)]
-    for p in procs:
-        p.start()
-    rows = [queue.get() for _ in procs]
-    for p in procs:
-        p.join()
+    their summed env-steps/s, timed over the same seconds."""
+    rows = _at_once(_ppo_worker, processes, plan)
     return {
         "robots": plan.ppo_robots,
         "processes": processes,
