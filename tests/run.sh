@@ -15,4 +15,6 @@ command -v "$PY" >/dev/null || PY=python3
 .venv/bin/python -m pip install -q -e '.[test]'
 export MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa
 .venv/bin/python -m ruff check kuka_mjx sweeps tests train.py
-exec .venv/bin/python -m pytest -q "$@"
+# One worker per core, each test file on one worker so its module fixtures compile once;
+# pass -n 0 to run in one process.
+exec .venv/bin/python -m pytest -q -n auto --dist loadfile "$@"
