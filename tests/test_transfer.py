@@ -87,3 +87,13 @@ def test_corrupt_transfer_json_is_one_line_and_left_alone(results, tmp_path, tex
     code, _, err = run_main(transfer.main, [str(results), "--out", str(out), "--kinds", "IF", "--magnitudes", "0.01"])
     assert code == 2 and err.count("\n") == 1 and "transfer.json is corrupt" in err, err
     assert (out / "transfer.json").read_text() == text and sorted(p.name for p in out.iterdir()) == ["transfer.json"]
+
+
+def test_runs_with_a_robust_method_get_their_own_row():
+    from kuka_mjx.runs.config import TrainConfig
+
+    plain = TrainConfig.of(scenario="OF5")
+    assert transfer.training_name(plain) == "OF5"
+    assert transfer.training_name(plain.with_fields(magnitude=0.002)) == "OF5@0.002"
+    history = plain.with_fields(observation="history", advantage_normalization="robot", magnitudes="code")
+    assert transfer.training_name(history) == "OF5 (code magnitudes), history observation, robot advantages"

@@ -54,7 +54,16 @@ def scenario_of(column: Column, robots: int) -> tuple[str, float | None]:
 
 
 def training_name(config: Any) -> str:
-    return config.scenario if config.magnitude is None else f"{config.scenario}@{config.magnitude:g}"
+    """The row a run belongs to: its scenario (and magnitude), then each robust method it trained
+    with, so that a plain and a history-observation OF5 are two rows, not one pooled row."""
+    name = config.scenario if config.magnitude is None else f"{config.scenario}@{config.magnitude:g}"
+    if config.magnitudes != pert.DEFAULT_MAGNITUDES:
+        name += f" ({config.magnitudes} magnitudes)"
+    if config.env.observation != "paper":
+        name += f", {config.env.observation} observation"
+    if config.ppo.advantage_normalization != "batch":
+        name += f", {config.ppo.advantage_normalization} advantages"
+    return name
 
 
 def run_transfer(
