@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import pytest
@@ -97,3 +98,18 @@ def test_runs_with_a_robust_method_get_their_own_row():
     assert transfer.training_name(plain.with_fields(magnitude=0.002)) == "OF5@0.002"
     history = plain.with_fields(observation="history", advantage_normalization="robot", magnitudes="code")
     assert transfer.training_name(history) == "OF5 (code magnitudes), history observation, robot advantages"
+
+
+def test_columns_take_any_kind_in_its_own_unit():
+    cols = transfer.parse_columns("EF:0.02,GW:0.5,DI:16,BF:0.02")
+    assert cols == [("clean", None), ("EF", 0.02), ("GW", 0.5), ("DI", 16.0), ("BF", 0.02)]
+    assert [transfer.label(c) for c in cols] == ["clean", "EF 20 mrad", "GW 0.5", "DI 16 steps", "BF 20 mm"]
+    for bad, says in [("EF", "KIND:MAGNITUDE"), ("DI:2.5", "whole number"), ("GW:0.95", "[0, 0.9]")]:
+        with pytest.raises(ValueError, match=re.escape(says)):
+            transfer.parse_columns(bad)
+
+
+def test_bad_columns_are_one_line_and_exit_2(results, tmp_path):
+    code, _, err = run_main(transfer.main, [str(results), "--out", str(tmp_path / "m"), "--columns", "DI:99"])
+    assert code == 2 and err.count("\n") == 1 and "--columns: 'DI:99'" in err, err
+    assert not (tmp_path / "m").exists()

@@ -1,6 +1,7 @@
 """The transfer matrix: policies trained under one scenario, deployed under other errors.
 
     python -m sweeps.transfer RESULTS/ --out DIR [--kinds IF,IV,OF,OV] [--magnitudes 0.005,0.015]
+    python -m sweeps.transfer RESULTS/ --out DIR --columns EF:0.02,GW:0.5,DI:16   # any kinds, own units
 
 Rows are the training scenarios of the complete runs in RESULTS (a sweep's directory; the
 seeds of one scenario are pooled). Columns are `clean` (no robot perturbed) and each kind at
@@ -42,9 +43,33 @@ def columns(kinds: list[str], magnitudes: list[float]) -> list[Column]:
     return [("clean", None)] + [(k, m) for k in kinds for m in magnitudes]
 
 
+# How a column's magnitude reads, by its kind's unit (perturbations.Kind.unit).
+_UNIT_LABELS = {"m": (1000, " mm"), "rad": (1000, " mrad"), "": (1, ""), "steps": (1, " steps")}
+
+
 def label(column: Column) -> str:
     kind, magnitude = column
-    return "clean" if kind == "clean" else f"{kind} {magnitude * 1000:g} mm"
+    if kind == "clean":
+        return "clean"
+    scale, unit = _UNIT_LABELS[pert.KIND_TABLE[pert.KINDS.index(kind)].unit]
+    return f"{kind} {magnitude * scale:g}{unit}"
+
+
+def parse_columns(text: str) -> list[Column]:
+    """`EF:0.02,DI:16` -> `clean` then each KIND:MAGNITUDE (in the kind's unit); ValueError names
+    the first bad entry (an unknown kind, a magnitude the kind does not take)."""
+    cols: list[Column] = [("clean", None)]
+    for entry in text.split(","):
+        kind, sep, value = entry.partition(":")
+        if not sep or kind not in pert.KINDS:
+            raise ValueError(f"{entry!r} is not KIND:MAGNITUDE with KIND one of {', '.join(pert.KINDS)}")
+        try:
+            magnitude = float(value)
+            pert.scenario(f"{kind}1", 1, magnitude)  # the kind's own bounds (and whole steps for a delay)
+        except ValueError as e:
+            raise ValueError(f"{entry!r}: {e}") from None
+        cols.append((kind, magnitude))
+    return cols
 
 
 def scenario_of(column: Column, robots: int) -> tuple[str, float | None]:
@@ -189,6 +214,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kinds", default="IF,IV,OF,OV", help="comma list of perturbation kinds (default IF,IV,OF,OV)")
     p.add_argument("--magnitudes", default="0.005,0.015", help="comma list in metres (default 0.005,0.015)")
     p.add_argument(
+        "--columns",
+        help="instead of --kinds x --magnitudes: a comma list of KIND:MAGNITUDE, each in its kind's unit "
+        "(m, rad, a fraction, control steps), e.g. EF:0.02,GW:0.5,DI:16",
+    )
+    p.add_argument(
         "--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20, help="episodes per robot (default 20)"
     )
     p.add_argument(
@@ -203,12 +233,18 @@ def main(argv: list[str] | None = None) -> int:
         magnitudes = [cli.magnitude(m) for m in args.magnitudes.split(",")]
     except (ValueError, argparse.ArgumentTypeError):
         p.error(f"--magnitudes: expected a comma list of magnitudes in metres, got {args.magnitudes!r}")
+    cols = columns(kinds, magnitudes)
+    if args.columns is not None:
+        try:
+            cols = parse_columns(args.columns)
+        except ValueError as e:
+            p.error(f"--columns: {e}")
     if not args.results.is_dir():
         p.error(f"{args.results} is not a directory")
     try:
         _check_out(args.out)
         args.out.mkdir(parents=True, exist_ok=True)
-        state = run_transfer(args.results, args.out, columns(kinds, magnitudes), args.episodes, args.seed)
+        state = run_transfer(args.results, args.out, cols, args.episodes, args.seed)
         write_atomic(args.out / "TRANSFER.md", to_markdown(state))
         plot(state, args.out / "transfer.png")
     except RunError as e:
