@@ -353,3 +353,15 @@ def test_corrupt_run_files_are_one_line_errors(tmp_path, capsys, damage, message
         report.main([str(tmp_path)])
     err = capsys.readouterr().err
     assert e.value.code == 2 and err.count("\n") == 1 and message in err, err
+
+
+def test_scenarios_alike_in_both_sets_do_not_mix_them(tmp_path):
+    """base and OV are the same in both magnitude sets: a code-set study may reuse the text's runs."""
+    write_run(tmp_path, "OF5", 0, curve(0.9), magnitudes="code")
+    write_run(tmp_path, "base", 0, curve(0.9))
+    write_run(tmp_path, "OV5", 0, curve(0.9))
+    text = report.write_report(tmp_path, REPS, figures=False).read_text()
+    assert "Magnitude set: **code**" in text and "base, OV5 are the same in both sets" in text
+    assert "runs differ in their magnitude set" not in text
+    write_run(tmp_path, "OF15", 0, curve(0.9))  # the text's OF: this one does differ
+    assert "runs differ in their magnitude set" in report.write_report(tmp_path, REPS, figures=False).read_text()

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from kuka_mjx import cli
+from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.study import stats
@@ -159,6 +160,15 @@ def _magnitudes(run_dir: Path, config: TrainConfig) -> str:
         if isinstance(part, dict) and "magnitudes" in part:
             return str(part["magnitudes"])
     return "paper"
+
+
+def _set_matters(config: TrainConfig) -> bool:
+    """Whether the run's scenario differs between the magnitude sets (base, IF, IV and OV do not)."""
+    try:
+        built = {m: pert.scenario(config.scenario, config.robots, config.magnitude, m) for m in pert.MAGNITUDE_SETS}
+    except ValueError:
+        return True
+    return len({b.terms for b in built.values()}) > 1
 
 
 def load_runs(results: Path) -> list[RunData]:
@@ -853,12 +863,15 @@ def _setup(runs: Sequence[RunData], study: Study, evals: dict[str, dict]) -> lis
             f"- **{fewest} seeds in some scenario: fewer than the {stats.MIN_SEEDS} any rule needs**, so the parts "
             "that read it are undecided whatever the numbers; its intervals are shown but are too narrow to trust."
         )
-    sets = sorted({r.magnitudes for r in complete})
+    telling = [r for r in complete if _set_matters(r.config)]
+    sets = sorted({r.magnitudes for r in telling})
     recorded = any(r.recorded for r in complete)
+    same = _order({r.config.scenario for r in complete if not _set_matters(r.config)})
     lines.append(
         f"- Magnitude set: **{', '.join(sets) or '—'}** ("
         + ("`paper`: the paper's text; `code`: the released code's" if recorded else "not recorded: the paper's text")
         + (")" if len(sets) < 2 else "); **runs differ in their magnitude set: scenarios may not be comparable**")
+        + (f"; {', '.join(same)} are the same in both sets" if same and telling else "")
         + "."
     )
     sources = {s.source for s in sums.values()}
