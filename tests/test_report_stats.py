@@ -361,7 +361,7 @@ def test_scenarios_alike_in_both_sets_do_not_mix_them(tmp_path):
     write_run(tmp_path, "base", 0, curve(0.9))
     write_run(tmp_path, "OV5", 0, curve(0.9))
     text = report.write_report(tmp_path, REPS, figures=False).read_text()
-    assert "Magnitude set: **code**" in text and "base, OV5 are the same in both sets" in text
+    assert "Magnitude set: **code**" in text and "the runs of base, OV5 are the same in both sets" in text
     assert "runs differ in their magnitude set" not in text
     write_run(tmp_path, "OF15", 0, curve(0.9))  # the text's OF: this one does differ
     assert "runs differ in their magnitude set" in report.write_report(tmp_path, REPS, figures=False).read_text()

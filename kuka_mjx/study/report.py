@@ -871,7 +871,7 @@ def _setup(runs: Sequence[RunData], study: Study, evals: dict[str, dict]) -> lis
         f"- Magnitude set: **{', '.join(sets) or '—'}** ("
         + ("`paper`: the paper's text; `code`: the released code's" if recorded else "not recorded: the paper's text")
         + (")" if len(sets) < 2 else "); **runs differ in their magnitude set: scenarios may not be comparable**")
-        + (f"; {', '.join(same)} are the same in both sets" if same and telling else "")
+        + (f"; the runs of {', '.join(same)} are the same in both sets" if same and telling else "")
         + "."
     )
     sources = {s.source for s in sums.values()}
