@@ -866,7 +866,7 @@ def _setup(runs: Sequence[RunData], study: Study, evals: dict[str, dict]) -> lis
     telling = [r for r in complete if _set_matters(r.config)]
     sets = sorted({r.magnitudes for r in telling})
     recorded = any(r.recorded for r in complete)
-    same = _order({r.config.scenario for r in complete if not _set_matters(r.config)})
+    same = _order({r.config.scenario for r in complete} - {r.config.scenario for r in telling})
     lines.append(
         f"- Magnitude set: **{', '.join(sets) or '—'}** ("
         + ("`paper`: the paper's text; `code`: the released code's" if recorded else "not recorded: the paper's text")
