@@ -362,6 +362,13 @@ def _check_magnitude(kind: Kind, magnitude: float) -> float:
     return float(magnitude)
 
 
+def differs_between_sets(name: str, robots: int = DEFAULT_ROBOTS, magnitude: float | None = None) -> bool:
+    """Whether the magnitude set changes scenario `name` (OF and IF25-multi; not base, IF, IV,
+    OV, -large, OF25-multi): runs of the others are the same whichever set they name."""
+    first, *others = (scenario(name, robots, magnitude, m) for m in MAGNITUDE_SETS)
+    return any(other != first for other in others)  # Scenario equality ignores the set's name
+
+
 def scenario(
     name: str,
     robots: int = DEFAULT_ROBOTS,

@@ -185,6 +185,7 @@ def test_magnitude_sets_paper_and_code():
     np.testing.assert_allclose(code["IF25-multi"].magnitudes[5:], np.linspace(0.005, 0.25, 25))
     differ = sorted(n for n in pert.SCENARIO_NAMES if code[n] != paper[n])
     assert differ == ["IF25-multi", "OF15", "OF25", "OF5"]  # OF15-large, OF25-multi: the text's in both
+    assert sorted(n for n in pert.SCENARIO_NAMES if pert.differs_between_sets(n)) == differ
     assert "magnitudes code" in code["OF5"].describe().splitlines()[0]
     with pytest.raises(ValueError, match="unknown magnitude set"):
         pert.scenario("OF5", magnitudes="text")

@@ -163,12 +163,11 @@ def _magnitudes(run_dir: Path, config: TrainConfig) -> str:
 
 
 def _set_matters(config: TrainConfig) -> bool:
-    """Whether the run's scenario differs between the magnitude sets (base, IF, IV and OV do not)."""
+    """Whether the run's magnitude set changes its scenario (an unbuildable one counts as changed)."""
     try:
-        built = {m: pert.scenario(config.scenario, config.robots, config.magnitude, m) for m in pert.MAGNITUDE_SETS}
+        return pert.differs_between_sets(config.scenario, config.robots, config.magnitude)
     except ValueError:
         return True
-    return len({b.terms for b in built.values()}) > 1
 
 
 def load_runs(results: Path) -> list[RunData]:

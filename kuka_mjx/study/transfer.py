@@ -82,7 +82,9 @@ def training_name(config: Any) -> str:
     """The row a run belongs to: its scenario (and magnitude), then each robust method it trained
     with, so that a plain and a history-observation OF5 are two rows, not one pooled row."""
     name = config.scenario if config.magnitude is None else f"{config.scenario}@{config.magnitude:g}"
-    if config.magnitudes != pert.DEFAULT_MAGNITUDES:
+    if config.magnitudes != pert.DEFAULT_MAGNITUDES and pert.differs_between_sets(
+        config.scenario, config.robots, config.magnitude
+    ):  # a base or IV run is the same run whichever set it names: one row
         name += f" ({config.magnitudes} magnitudes)"
     if config.env.observation != "paper":
         name += f", {config.env.observation} observation"
