@@ -99,6 +99,7 @@ def test_runs_with_a_robust_method_get_their_own_row():
     history = plain.with_fields(observation="history", advantage_normalization="robot", magnitudes="code")
     assert transfer.training_name(history) == "OF5 (code magnitudes), history observation, robot advantages"
     assert transfer.training_name(TrainConfig.of(scenario="IV25", magnitudes="code")) == "IV25"  # alike in both
+    assert transfer.training_name(plain.with_fields(group_weighting="balanced")) == "OF5, balanced groups"
 
 
 def test_columns_take_any_kind_in_its_own_unit():

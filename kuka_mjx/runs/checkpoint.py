@@ -29,7 +29,7 @@ import orbax.checkpoint as ocp
 
 from kuka_mjx import validate
 from kuka_mjx.agents.ppo.networks import ACTIVATIONS
-from kuka_mjx.agents.ppo.train import PPO, TrainState
+from kuka_mjx.agents.ppo.train import GROUP_WEIGHTINGS, PPO, TrainState
 from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 from kuka_mjx.runs.rundir import write_atomic
 
@@ -41,7 +41,12 @@ def load_resumable(run_dir: Path) -> TrainConfig:
     try:
         config = config_from_json(run_dir)
         validate.check_config(config)  # the bounds every option has: robots=10**12 would not fit in memory
-        for field, choices in (("activation", ACTIVATIONS), ("advantage_normalization", ("batch", "robot"))):
+        choices_of = {
+            "activation": ACTIVATIONS,
+            "advantage_normalization": ("batch", "robot"),
+            "group_weighting": GROUP_WEIGHTINGS,
+        }
+        for field, choices in choices_of.items():
             if config.get(field) not in choices:  # as networks / PPO.__init__ require
                 raise ValueError(f"field {field!r} is {config.get(field)!r}, expected one of {', '.join(choices)}")
     except (OSError, ValueError, TypeError, KeyError) as e:  # ValueError covers bad JSON and bad UTF-8

@@ -124,6 +124,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "unannealed": {"anneal_learning_rate": False},
     # Advantages normalised per robot (issue 12: a perturbed minority should not steer the policy).
     "robot-advantages": {"advantage_normalization": "robot"},
+    # The perturbed group's transitions weigh as much as the clean group's (issue 12: the
+    # minority's experience, not its information, is what OF5's plain policy lacks).
+    "balanced-groups": {"group_weighting": "balanced"},
     # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
     # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
     "legacy": {

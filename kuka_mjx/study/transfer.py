@@ -90,6 +90,8 @@ def training_name(config: Any) -> str:
         name += f", {config.env.observation} observation"
     if config.ppo.advantage_normalization != "batch":
         name += f", {config.ppo.advantage_normalization} advantages"
+    if config.ppo.group_weighting != "none":
+        name += f", {config.ppo.group_weighting} groups"
     return name
 
 

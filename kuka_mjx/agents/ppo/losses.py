@@ -11,6 +11,7 @@ past the slow arm's lag and the unobserved target, which a 20-step GAE(0.95) hor
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -48,6 +49,22 @@ def with_advantages(
     return data._replace(extras={**data.extras, "advantage": advantage, "value_target": value_target.T})
 
 
+def group_weights(perturbed: jax.Array, mode: str) -> jax.Array:
+    """Per-robot loss weights, mean 1: all ones, or ("balanced") each non-empty group summing to
+    the same total, so a minority of perturbed robots weighs as much as the clean majority."""
+    if mode == "none":
+        return jnp.ones(perturbed.shape, jnp.float32)
+    robots = perturbed.shape[0]
+    n_perturbed = perturbed.sum()
+    groups = (n_perturbed > 0).astype(jnp.float32) + (n_perturbed < robots)
+    size = jnp.where(perturbed, n_perturbed, robots - n_perturbed)
+    return (robots / (groups * size)).astype(jnp.float32)
+
+
+def _weighted_mean(weight: jax.Array) -> Callable[[jax.Array], jax.Array]:
+    return lambda x: jnp.sum(x * weight) / jnp.sum(weight)
+
+
 def ppo_loss(
     params: Any, normalizer: Any, data: Any, rng: jax.Array, networks: ppo_networks.PPONetworks, config: PPOConfig
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
@@ -56,15 +73,21 @@ def ppo_loss(
     logits = networks.policy_network.apply(normalizer, params.policy, data.observation)
     value = networks.value_network.apply(normalizer, params.value, data.observation)
     advantage = data.extras["advantage"]
+    # "balanced": each transition counts as often as a resampled batch would hold it; "none"
+    # takes plain means, the very program from before weights existed.
+    balanced = config.group_weighting == "balanced"
+    mean_of = _weighted_mean(data.extras["weight"]) if balanced else jnp.mean
     if config.advantage_normalization == "batch":  # "robot": normalised per robot already
-        advantage = (advantage - advantage.mean()) / (advantage.std() + 1e-8)
+        mean = mean_of(advantage)
+        std = jnp.sqrt(mean_of((advantage - mean) ** 2)) if balanced else advantage.std()
+        advantage = (advantage - mean) / (std + 1e-8)
     log_prob = dist.log_prob(logits, data.extras["policy_extras"]["raw_action"])
     ratio = jnp.exp(log_prob - data.extras["policy_extras"]["log_prob"])
     clipped = jnp.clip(ratio, 1 - config.clipping_epsilon, 1 + config.clipping_epsilon)
     # A step cut by the time limit has no return to learn from (Brax's GAE zeroes it): left out.
     valid = 1.0 - data.extras["state_extras"]["truncation"]
-    policy_loss = -jnp.mean(jnp.minimum(ratio * advantage, clipped * advantage) * valid)
-    v_loss = 0.5 * jnp.mean((data.extras["value_target"] - value) ** 2 * valid)
+    policy_loss = -mean_of(jnp.minimum(ratio * advantage, clipped * advantage) * valid)
+    v_loss = 0.5 * mean_of((data.extras["value_target"] - value) ** 2 * valid)
     entropy_loss = -config.entropy_cost * jnp.mean(dist.entropy(logits, rng))
     total = policy_loss + v_loss + entropy_loss
     new = dist.create_dist(logits)

@@ -31,6 +31,8 @@ from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.agents.ppo.networks import make_networks
 from kuka_mjx.envs.wrappers import RobotBatch, perturbations_of, training_env
 
+GROUP_WEIGHTINGS = ("none", "balanced")
+
 
 @flax.struct.dataclass
 class TrainState:
@@ -77,6 +79,10 @@ class PPO:
             raise ValueError(f"advantage_normalization must be 'batch' or 'robot', got {got!r}")
         if config.advantage_normalization == "robot" and config.recompute_advantages:
             raise ValueError("advantage_normalization='robot' needs recompute_advantages=False")
+        if config.group_weighting not in GROUP_WEIGHTINGS:
+            raise ValueError(f"group_weighting must be 'none' or 'balanced', got {config.group_weighting!r}")
+        if config.group_weighting == "balanced" and config.recompute_advantages:
+            raise ValueError("group_weighting='balanced' needs recompute_advantages=False")
         self.config = config
         self.total_env_steps = total_env_steps
         self.env = env
@@ -176,6 +182,10 @@ class PPO:
         data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
         if not cfg.recompute_advantages:  # advantages once, then minibatches of single transitions
             data = losses.with_advantages(self.networks, cfg, ts.params, ts.normalizer, data)
+            if cfg.group_weighting == "balanced":  # row r is robot r % robots (unroll-major)
+                robot_weight = losses.group_weights(perturbations_of(ts.env_state).perturbed, cfg.group_weighting)
+                weight = jnp.tile(robot_weight, cfg.unrolls_per_update)[:, None] * jnp.ones_like(data.reward)
+                data = data._replace(extras={**data.extras, "weight": weight})
             data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
 
         def epoch(carry: Any, key: jax.Array) -> tuple[Any, dict[str, jax.Array]]:
