@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from kuka_mjx.study import seeds
 
@@ -29,3 +30,33 @@ def test_table_row_per_configuration(tmp_path):
     lines = seeds.table({"cfg": path}, "all").splitlines()
     assert len(lines) == 3 and lines[2].startswith("| cfg | 3 | 0.50 / 1.00 / 0.75 | **0.750** [")
     assert lines[2].endswith("| 0.50 |")
+
+
+def test_scenario_filter_and_difference_column(tmp_path, capsys):
+    def evaluations(name: str, scenario_success: dict[str, list[float]]) -> str:
+        records = []
+        for scenario, values in scenario_success.items():
+            for i, x in enumerate(values):
+                run = tmp_path / name / f"{scenario}-s{i}"
+                run.mkdir(parents=True)
+                (run / "config.json").write_text(json.dumps({"config": {"scenario": scenario, "seed": i}}))
+                records.append({"run": str(run), "perturbed": {"success": x}})
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(records))
+        return f"{name}={path}"
+
+    # A planted +0.4 on OV5 (5 seeds each), and other scenarios in the file that must be left out.
+    plain = evaluations("plain", {"OV5": [0.40, 0.42, 0.38, 0.41, 0.39], "OF5": [0.9] * 5})
+    method = evaluations("method", {"OV5": [0.80, 0.82, 0.78, 0.81, 0.79]})
+    args = ["--group", "perturbed", "--scenario", "OV5", "--against", "plain", plain, method]
+    assert seeds.main(args) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[0].endswith("| − plain [95 % CI] |") and "| plain | 5 | 0.40 / 0.42" in rows[2]
+    assert rows[2].endswith("| — |")
+    assert "**+0.400 [" in rows[3]  # the planted effect, its interval excluding 0
+    # A scenario in no file, and --against naming no NAME: one line each, exit 2.
+    assert seeds.main(["--scenario", "IF5", plain]) == 2
+    assert "no run of scenario IF5" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        seeds.main(["--against", "other", plain])
+    assert e.value.code == 2

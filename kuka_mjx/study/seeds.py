@@ -1,12 +1,16 @@
 """Many seeds of one configuration, summarised as a learning claim needs: mean, min, an interval.
 
     python -m kuka_mjx.study.seeds NAME=EVALUATIONS.json [NAME=...] [--group clean] [--curves OUT.png]
+        [--scenario OF5] [--against NAME]
 
 Each EVALUATIONS.json is what `python -m kuka_mjx.evaluate RUN... --json` writes (the final
 policies re-evaluated on many fresh episodes). Prints one Markdown row per NAME: every seed's
 success, the mean with a 95 % bootstrap confidence interval over seeds (scipy.stats.bootstrap,
 BCa), the interquartile mean and the minimum. With --curves, draws each NAME's success curves
 from its runs' metrics.csv: the mean over seeds, and the band from the worst to the best seed.
+--scenario keeps the runs of one scenario (read from each run's config.json), so a study's
+evaluations.json can be one NAME; --against NAME adds each row's difference from that row, with
+the study report's two-sample bootstrap interval (bold where it excludes 0).
 """
 
 from __future__ import annotations
@@ -14,16 +18,25 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 from scipy import stats
 
+from kuka_mjx.runs.config import config_from_json
+from kuka_mjx.study import stats as study_stats
 
-def seed_successes(evaluations: Path, group: str = "all") -> tuple[list[str], np.ndarray]:
-    """Run directories and their final success rates in `group`, from an evaluate --json file."""
+
+def seed_successes(evaluations: Path, group: str = "all", scenario: str | None = None) -> tuple[list[str], np.ndarray]:
+    """Run directories and their final success rates in `group`, from an evaluate --json file
+    (only `scenario`'s runs when given; ValueError if there are none)."""
     records = json.loads(evaluations.read_text())
+    if scenario is not None:
+        records = [r for r in records if config_from_json(Path(r["run"])).scenario == scenario]
+        if not records:
+            raise ValueError(f"{evaluations} has no run of scenario {scenario}")
     return [r["run"] for r in records], np.array([r[group]["success"] for r in records], float)
 
 
@@ -45,23 +58,30 @@ def summary(successes: np.ndarray, seed: int = 0) -> dict[str, float]:
     }
 
 
-def table(named: dict[str, Path], group: str) -> str:
+def table(named: dict[str, Path], group: str, scenario: str | None = None, against: str | None = None) -> str:
+    """One Markdown row per configuration; with `against`, a column of each one minus that one."""
+    successes = {name: seed_successes(path, group, scenario)[1] for name, path in named.items()}
+    extra = f" − {against} [95 % CI] |" if against else ""
     lines = [
-        f"| configuration | seeds | {group} success per seed (re-evaluated) | mean [95 % CI] | IQM | min |",
-        "|---|---|---|---|---|---|",
+        f"| configuration | seeds | {group} success per seed (re-evaluated) | mean [95 % CI] | IQM | min |{extra}",
+        "|---|---|---|---|---|---|" + ("---|" if against else ""),
     ]
-    for name, path in named.items():
-        _, s = seed_successes(path, group)
+    for name, s in successes.items():
         m = summary(s)
         per_seed = " / ".join(f"{x:.2f}" for x in s)
-        lines.append(
+        row = (
             f"| {name} | {len(s)} | {per_seed} | **{m['mean']:.3f}** [{m['ci_low']:.3f}, {m['ci_high']:.3f}] "
             f"| {m['iqm']:.3f} | {m['min']:.2f} |"
         )
+        if against:
+            diff = study_stats.compare([s], [successes[against]])
+            text = "—" if name == against else diff.text("+.3f")
+            row += f" **{text}** |" if diff.sign and name != against else f" {text} |"
+        lines.append(row)
     return "\n".join(lines)
 
 
-def plot_curves(named: dict[str, Path], group: str, out: Path) -> None:
+def plot_curves(named: dict[str, Path], group: str, out: Path, scenario: str | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -69,7 +89,7 @@ def plot_curves(named: dict[str, Path], group: str, out: Path) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 3.8))
     for name, path in named.items():
-        runs, _ = seed_successes(path, group)
+        runs, _ = seed_successes(path, group, scenario)
         curves = []
         for run in runs:
             with open(Path(run) / "metrics.csv", newline="") as f:
@@ -93,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("named", nargs="+", metavar="NAME=EVALUATIONS.json")
     p.add_argument("--group", default="all", choices=("all", "clean", "perturbed"))
     p.add_argument("--curves", type=Path, help="also draw the success curves into this PNG")
+    p.add_argument("--scenario", help="only the runs of this scenario (from each run's config.json)")
+    p.add_argument("--against", metavar="NAME", help="add each row's difference from NAME's (one of the NAMEs)")
     args = p.parse_args(argv)
     named = {}
     for item in args.named:
@@ -100,9 +122,15 @@ def main(argv: list[str] | None = None) -> int:
         if not sep or not Path(path).is_file():
             p.error(f"expected NAME=EVALUATIONS.json with an existing file, got {item!r}")
         named[name] = Path(path)
-    print(table(named, args.group))
+    if args.against is not None and args.against not in named:
+        p.error(f"--against {args.against}: not one of the NAMEs ({', '.join(named)})")
+    try:
+        print(table(named, args.group, args.scenario, args.against))
+    except (OSError, ValueError, TypeError, KeyError) as e:  # a run's config.json missing or damaged
+        print(f"kuka_mjx.study.seeds: {e}", file=sys.stderr)
+        return 2
     if args.curves:
-        plot_curves(named, args.group, args.curves)
+        plot_curves(named, args.group, args.curves, args.scenario)
         print(f"wrote {args.curves}")
     return 0
 
