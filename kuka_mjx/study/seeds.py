@@ -73,10 +73,11 @@ def table(named: dict[str, Path], group: str, scenario: str | None = None, again
             f"| {name} | {len(s)} | {per_seed} | **{m['mean']:.3f}** [{m['ci_low']:.3f}, {m['ci_high']:.3f}] "
             f"| {m['iqm']:.3f} | {m['min']:.2f} |"
         )
-        if against:
+        if against == name:
+            row += " — |"
+        elif against:
             diff = study_stats.compare([s], [successes[against]])
-            text = "—" if name == against else diff.text("+.3f")
-            row += f" **{text}** |" if diff.sign and name != against else f" {text} |"
+            row += f" **{diff.text('+.3f')}** |" if diff.sign else f" {diff.text('+.3f')} |"
         lines.append(row)
     return "\n".join(lines)
 
