@@ -19,7 +19,6 @@ import pytest  # noqa: E402
 
 from kuka_mjx.envs.reach import ReachEnv  # noqa: E402
 from kuka_mjx.envs.wrappers import perturbations_of, training_env  # noqa: E402
-from kuka_mjx.runs.config import PRESETS  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -112,19 +111,20 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     return ExportedRun(path, algo, params, normalizer)
 
 
-# Round one's configuration (`--preset legacy`): its 20-step unrolls make 5 updates from
-# 3200 steps, and tests/data/tiny_metrics.csv pins its numbers.
+# The default configuration at a tiny scale: 4 robots, each update one 1200-step unroll per
+# robot (4,800 env steps), three updates, an evaluation of 150-step episodes after each.
+# tests/data/tiny_metrics.csv pins its numbers (tests/test_regression.py).
 TINY = {
-    **PRESETS["legacy"],
     "scenario": "IF2",
     "robots": 4,
-    "total_steps": 3200,  # 5 updates of 4 robots x 20 steps x 8 unrolls
-    "eval_every": 1280,  # evaluations after updates 2, 4 and 5
+    "total_steps": 14_400,  # 3 updates of 4 robots x 1200 steps
+    "eval_every": 4_800,  # an evaluation after every update
     "eval_episodes": 1,
     "max_episode_steps": 150,
 }
+TINY_STEPS = [4_800, 9_600, 14_400]  # env_steps of its metrics.csv rows
 TINY_ARGS = [
-    "--preset", "legacy", "--scenario", "IF2", "--robots", "4", "--steps", "3200", "--eval-every", "1280",
+    "--scenario", "IF2", "--robots", "4", "--steps", "14400", "--eval-every", "4800",
     "--eval-episodes", "1", "--max-episode-steps", "150",
 ]  # fmt: skip
 

@@ -26,6 +26,7 @@ EASY = TrainConfig.of(
     eval_episodes=2,
 )
 UPDATES = 240
+pytestmark = pytest.mark.slow  # 240 updates each: a learning signal, not a unit
 MARGIN = 100.0
 
 

@@ -69,7 +69,7 @@ def snapshot(path: Path) -> dict[str, bytes]:
 @pytest.fixture()
 def resumable(tiny_run, tmp_path) -> Path:
     """The tiny run as if killed after its last evaluation row but before that checkpoint:
-    metrics.csv has 3 rows, the newest complete checkpoint is at update 4 (2 rows)."""
+    metrics.csv has 3 rows, the newest complete checkpoint is at update 2 (2 rows)."""
     src, _ = tiny_run
     return cut_before_last_checkpoint(src, tmp_path / "run")
 
@@ -126,7 +126,7 @@ def test_row_cut_off_mid_append_is_dropped_on_resume(tiny_run, resumable):
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda t: "\n".join(t.split("\n")[:1] + t.split("\n")[2:]), "no row at env step 1,280"),
+        (lambda t: "\n".join(t.split("\n")[:1] + t.split("\n")[2:]), "no row at env step 4,800"),
         (lambda t: "", "no valid header"),
         (lambda t: t.replace(",", ",x", 1).replace("\n", "\nzz,", 2), "is corrupt"),
         (None, "metrics.csv is missing"),

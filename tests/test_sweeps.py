@@ -22,11 +22,10 @@ from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.runs.metrics import LOSS_FIELDS
 from kuka_mjx.study import report, sweep
 from kuka_mjx.study import sweep as sweep_cli
-from tests.conftest import TINY
+from tests.conftest import TINY, TINY_STEPS
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY_SWEEP_ARGS = [
-    "--preset", "legacy",
     "--robots", str(TINY["robots"]), "--steps", str(TINY["total_steps"]), "--eval-every", str(TINY["eval_every"]),
     "--eval-episodes", str(TINY["eval_episodes"]), "--max-episode-steps", str(TINY["max_episode_steps"]),
 ]  # fmt: skip
@@ -129,9 +128,9 @@ def test_sweep_writes_every_run_in_train_layout_with_progress(tiny_sweep):
             assert (run / f).is_file(), f"{name}/{f}"
         s, k = name.rsplit("-s", 1)
         assert run_io.config_from_json(run) == tiny(s, int(k))
-        assert [int(r["env_steps"]) for r in read_rows(run)] == [1280, 2560, 3200]
+        assert [int(r["env_steps"]) for r in read_rows(run)] == TINY_STEPS
     assert "1 group(s) of <= 4 runs" in stdout  # one program for both scenarios and both seeds
-    assert "[group 1/1] [4 runs] steps 3,200/3,200" in stdout  # train_runs' own progress lines
+    assert "[group 1/1] [4 runs] steps 14,400/14,400" in stdout  # train_runs' own progress lines
     assert "runs done 4/4" in stdout and "env-steps/s" in stdout and "ETA" in stdout
 
 
@@ -204,9 +203,9 @@ def test_incomplete_run_is_cleared_and_restarted(tiny_sweep, tmp_path):
 def test_complete_run_with_another_config_is_an_error(tiny_sweep):
     out, _ = tiny_sweep
     before = mtimes(out)
-    code, _, stderr = cli([*SWEEP, "--out", str(out), "--steps", "6400"])
+    code, _, stderr = cli([*SWEEP, "--out", str(out), "--steps", "28800"])
     assert code == 2
-    assert stderr.count("\n") == 1 and "total_steps 3200 (asked 6400)" in stderr
+    assert stderr.count("\n") == 1 and "total_steps 14400 (asked 28800)" in stderr
     assert mtimes(out) == before
 
 
@@ -277,12 +276,13 @@ def test_seed_and_scenario_specs():
 
 @pytest.fixture
 def local_ray():
-    ray = pytest.importorskip("ray")
+    ray = pytest.importorskip("ray", reason="the Ray backend needs .[cluster]; .ci/run installs it and runs this test")
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:os.fork")  # Ray starts its processes by fork + exec
 def test_ray_backend_gathers_results_into_the_sweep_dir(local_ray, one_by_one, tmp_path):
     out = tmp_path / "results"
@@ -327,7 +327,7 @@ def test_report_renders_from_the_tiny_sweep(tiny_sweep, tmp_path):
     text = (out / "REPORT.md").read_text()
     assert text.index("## Verdict rule") < text.index("## Claims") < text.index("## Per-scenario results")
     assert "| base | 2 | training |" in text and "| OF2 | 2 | training |" in text
-    assert "Seeds per scenario: 2 (0, 1)" in text and "3,200 env steps reached" in text
+    assert "Seeds per scenario: 2 (0, 1)" in text and "14,400 env steps reached" in text
     assert "fewer than the 5 any rule needs" in text  # two seeds decide nothing
     for png in ("fig2_score", "fig2_success", "fig3_score", "fig3_success", "other_score", "other_success"):
         assert (out / f"{png}.png").stat().st_size > 1000 and f"({png}.png)" in text

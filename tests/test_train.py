@@ -17,7 +17,7 @@ import pytest
 from kuka_mjx import runs as run_io
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs import train
-from tests.conftest import TINY_ARGS
+from tests.conftest import TINY_ARGS, TINY_STEPS
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -47,7 +47,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
         assert (out / name).is_file(), name
     assert any((out / "tb").iterdir())
     rows = read_csv(out / "metrics.csv")
-    assert [int(r["env_steps"]) for r in rows] == [1280, 2560, 3200]
+    assert [int(r["env_steps"]) for r in rows] == TINY_STEPS
     for r in rows:  # the clean and the perturbed group are both reported
         for group in ("all", "clean", "perturbed"):
             assert 0.0 <= float(r[f"{group}_success"]) <= 1.0
@@ -57,7 +57,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
     assert float(last["all_score"]) == pytest.approx(
         (float(last["clean_score"]) + float(last["perturbed_score"])) / 2, rel=1e-4
     )
-    assert final["env_steps"] == 3200
+    assert final["env_steps"] == TINY_STEPS[-1]
     # the losses of each update are written too (README: metrics.csv holds loss/KL/learning rate)
     for r in rows:
         assert float(r["v_loss"]) > 0 and float(r["total_loss"]) != 0 and float(r["kl_mean"]) > 0
@@ -69,7 +69,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
     assert run_io.config_from_json(out) == tiny_config
     pol = policy_io.load(out)
     assert pol.observation_size == 9 and pol.action_size == 4
-    assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": 3200}
+    assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": TINY_STEPS[-1]}
 
 
 def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tmp_path):
