@@ -6,6 +6,7 @@ one update each on the already-compiled program.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import errno
 import io
@@ -15,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -502,3 +504,132 @@ def test_a_failed_write_in_training_is_one_line_for_train_and_sweeps(tmp_path, m
     assert not run.exists()  # nothing of it can be resumed: removed, as after an early Ctrl-C
     code, _, err = run_main(sweep.main, _sweep_args(tmp_path / "results"))
     assert code == 2 and err.count("\n") == 1 and "(Input/output error); fix it and rerun" in err, err
+
+
+# -- 7 (issue 23): a sweep holds its runs' locks for their whole life ----------------------
+
+# sweeps.run in a second process, its training replaced by a stand-in that puts a resumable
+# run's files ($KUKA_TEST_SRC, if set) into each run directory, says so and waits: everything
+# before it (locking, checking, clearing) is the real sweep's.
+SLOW_SWEEP = """
+import os, shutil, sys, time
+from pathlib import Path
+from kuka_mjx.runs import loop
+
+def training(configs, run_dirs, **kwargs):
+    src = os.environ.get("KUKA_TEST_SRC")
+    for d in run_dirs:
+        if src:
+            shutil.copytree(src, d, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".lock"))
+        else:
+            (Path(d) / "config.json").write_text("{}")
+    print("training", flush=True)
+    time.sleep(120)
+
+loop.train_runs = training
+from kuka_mjx.study import sweep
+sys.exit(sweep.main(sys.argv[1:]))
+"""
+
+
+@contextlib.contextmanager
+def sweep_training_in_another_process(argv: list[str], src: Path | None = None):
+    env = {**os.environ, **({"KUKA_TEST_SRC": str(src)} if src else {})}
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SWEEP, *argv], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:  # the sweep's own log lines come first
+            if line.strip() == "training":
+                break
+        else:
+            pytest.fail(f"the sweep never started training: {proc.communicate()}")
+        yield proc.pid
+    finally:
+        proc.kill()
+        proc.communicate()
+
+
+def test_a_training_sweep_holds_its_lock_and_train_resume_is_refused(resumable, tmp_path):
+    """The sweep used to delete its runs' lock files as it cleared them, keeping a lock on a
+    deleted file: `train.py --resume` on a run the sweep trained was accepted."""
+    out = tmp_path / "results"
+    run = out / "IF2-s0"
+    with sweep_training_in_another_process(_sweep_args(out), src=resumable) as pid:
+        assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
+        before = snapshot(run)
+        code, _, err = run_main(train.main, ["--resume", str(run)])
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        assert snapshot(run) == before
+        with pytest.raises(run_io.RunError, match=f"in use by pid {pid}"), rundir.lock_runs([run]):
+            pass
+
+
+def test_a_second_sweep_on_the_same_out_touches_nothing_of_a_running_one(tmp_path):
+    """A second sweep used to clear the running one's "incomplete" run (deleting its
+    config.json): it must see the lock before deciding anything, and exit 2 naming the holder."""
+    out = tmp_path / "results"
+    run = out / "IF2-s0"
+    with sweep_training_in_another_process(_sweep_args(out)) as pid:
+        before = snapshot(run)
+        argv = [*_sweep_args(out)[:3], "0,1", *_sweep_args(out)[4:]]
+        code, _, err = run_main(sweep.main, argv)
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        assert snapshot(run) == before and (run / rundir.LOCK_NAME).is_file()
+        assert sorted(p.name for p in out.iterdir()) == ["IF2-s0"]  # nothing created either
+
+
+def test_remove_run_files_leaves_a_held_lock_file_alone(tmp_path):
+    run = tmp_path / "run"
+    with rundir.lock_runs([run]):
+        (run / "config.json").write_text("{}")
+        rundir.remove_run_files(run)
+        assert [p.name for p in run.iterdir()] == [rundir.LOCK_NAME]
+    with held_by_another_process(run) as pid:
+        rundir.remove_run_files(run)
+        assert [p.name for p in run.iterdir()] == [rundir.LOCK_NAME]
+        with pytest.raises(run_io.RunError, match=f"in use by pid {pid}"), rundir.lock_runs([run]):
+            pass
+    rundir.remove_run_files(run)  # no one holds it: the directory goes, as before
+    assert not run.exists()
+
+
+class _InThreads(concurrent.futures.ThreadPoolExecutor):
+    """The processes backend's pool, in threads: its groups then share this session's compiled program."""
+
+    def __init__(self, workers: int, mp_context: object = None) -> None:
+        super().__init__(workers)
+
+
+def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_reruns(tmp_path, monkeypatch):
+    """As root: the results on a 2 MB tmpfs filled up to 100 kB free, so that unpacking the
+    worker's run directory runs out of space. It used to delete the run's marker (and lock)
+    first: the rerun then refused the directory. Where mounting is not allowed, the unpack's
+    writes raise ENOSPC instead."""
+    monkeypatch.setattr(sweep.concurrent.futures, "ProcessPoolExecutor", _InThreads)
+    argv = [*_sweep_args(tmp_path / "disk" / "results"), "--backend", "processes", "--workers", "1"]
+    run = tmp_path / "disk" / "results" / "IF2-s0"
+    real_extract = tarfile.TarFile.extract
+    with small_disk(tmp_path / "disk", "2m") as mounted:
+        filler = tmp_path / "disk" / "filler"
+        if mounted:
+            free = os.statvfs(filler.parent)
+            filler.write_bytes(bytes(free.f_bavail * free.f_frsize - 100 * 1024))
+        else:
+
+            def full(self, member, path="", **kwargs):
+                if str(member.name).endswith("metrics.csv"):
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return real_extract(self, member, path, **kwargs)
+
+            monkeypatch.setattr(tarfile.TarFile, "extract", full)
+        code, _, err = run_main(sweep.main, argv)
+        assert code == 2 and err.count("\n") == 1, err
+        assert "No space left on device" in err and str(run) in err, err  # names the file it failed on
+        assert (run / rundir.SWEEP_MARKER).is_file() and not run_io.is_complete(run)
+        filler.unlink(missing_ok=True)
+        monkeypatch.setattr(tarfile.TarFile, "extract", real_extract)
+        code, out, err = run_main(sweep.main, argv)
+        assert code == 0, err
+        assert "clearing incomplete run IF2-s0" in out and run_io.is_complete(run)
+        assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()

@@ -16,7 +16,7 @@ import os
 import shutil
 import socket
 import tempfile
-from collections.abc import Iterator, Sequence
+from collections.abc import Collection, Iterator, Sequence
 from pathlib import Path
 
 import filelock
@@ -128,16 +128,39 @@ def foreign_files(run_dir: Path) -> list[str]:
     return sorted(p.name for p in run_dir.iterdir() if p.name not in RUN_LAYOUT and not p.name.endswith(".tmp"))
 
 
-def remove_run_files(run_dir: Path) -> None:
-    """Delete what a run writes in `run_dir` (RUN_LAYOUT, temporaries), and the directory if
-    nothing else is left: a user's file in it is never removed."""
+def remove_run_files(run_dir: Path, keep: Collection[str] = ()) -> None:
+    """Delete what a run writes in `run_dir` (RUN_LAYOUT, temporaries) but the names in `keep`,
+    and the directory if nothing else is left: a user's file in it is never removed.
+
+    The lock file is never deleted while anyone holds it: deleting it would leave the holder
+    locking a file no one else can see, and a second process could lock the directory anew.
+    It goes only when this process does not hold it and can take it at once."""
     if not run_dir.is_dir():
         return
     for p in run_dir.iterdir():
+        if p.name in keep or p.name == LOCK_NAME:
+            continue
         if p.name in RUN_LAYOUT or p.name.endswith(".tmp"):
             shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+    lock_file = run_dir / LOCK_NAME
+    if LOCK_NAME not in keep and lock_file.exists() and run_dir.absolute() not in _HELD:
+        _unlink_if_free(lock_file)
     with contextlib.suppress(OSError):
         run_dir.rmdir()
+
+
+def _unlink_if_free(lock_file: Path) -> None:
+    """Delete `lock_file` if no process holds it (under the lock: `_acquire` checks, once it holds
+    a lock, that its file is still the one at the path, so a process racing this one retries)."""
+    lock = filelock.FileLock(lock_file, timeout=0)
+    try:
+        lock.acquire()
+    except (filelock.Timeout, OSError):
+        return
+    try:
+        lock_file.unlink(missing_ok=True)
+    finally:
+        lock.release()
 
 
 def _holder(lock_file: Path) -> str:
@@ -148,23 +171,36 @@ def _holder(lock_file: Path) -> str:
         return "another process (its lock file names no holder)"
 
 
-def _acquire(run_dir: Path) -> filelock.BaseFileLock:
+def _same_file(fd: int, path: Path) -> bool:
     try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        lock = filelock.FileLock(run_dir / LOCK_NAME, timeout=0)
-        lock.acquire()
-    except filelock.Timeout:
-        raise RunError(f"{run_dir} is in use by {_holder(run_dir / LOCK_NAME)}; wait for it to finish") from None
-    except OSError as e:
-        reason = "read-only" if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM) else e.strerror
-        raise RunError(f"cannot lock {run_dir} ({reason}); a run directory must be writable") from None
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+def _acquire(run_dir: Path) -> filelock.BaseFileLock:
+    for _ in range(100):  # a lock file deleted under us (by `_unlink_if_free`) is taken again
+        try:
+            run_dir.mkdir(parents=True, exist_ok=True)
+            lock = filelock.FileLock(run_dir / LOCK_NAME, timeout=0)
+            lock.acquire()
+        except filelock.Timeout:
+            raise RunError(f"{run_dir} is in use by {_holder(run_dir / LOCK_NAME)}; wait for it to finish") from None
+        except OSError as e:
+            reason = "read-only" if e.errno in (errno.EROFS, errno.EACCES, errno.EPERM) else e.strerror
+            raise RunError(f"cannot lock {run_dir} ({reason}); a run directory must be writable") from None
+        fd = lock._context.lock_file_fd
+        if fd is not None and _same_file(fd, run_dir / LOCK_NAME):
+            break
+        lock.release()  # we lock a file that was deleted meanwhile: no one else would see it
+    else:
+        raise RunError(f"cannot lock {run_dir}: its lock file keeps being deleted")
     # Written through the locked descriptor: the lock file itself names its holder.
-    fd = lock._context.lock_file_fd
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     info = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": stamp}).encode()
-    if fd is not None:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, info, 0)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, info, 0)
     return lock
 
 

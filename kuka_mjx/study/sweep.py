@@ -42,7 +42,16 @@ from kuka_mjx import cli, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
-from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, lock_runs, remove_run_files
+from kuka_mjx.runs.rundir import (
+    LOCK_NAME,
+    SWEEP_MARKER,
+    foreign_files,
+    is_empty_run_dir,
+    lock_runs,
+    naming,
+    remove_run_files,
+    write_atomic,
+)
 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
 # What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
@@ -202,17 +211,19 @@ def check_clearable(run: Run) -> None:
 
 
 def _clear(run: Run, log: Log) -> None:
-    """Remove what the sweep wrote in `run` (check_clearable first) and mark it as the sweep's."""
-    if run.path.exists():
-        if not is_empty_run_dir(run.path):  # a new run's directory holds only its lock file here
-            log(f"clearing incomplete run {run.name} (it restarts from scratch)")
-        remove_run_files(run.path)
+    """Remove what the sweep wrote in `run` (check_clearable first, under its lock) and mark it
+    as the sweep's. The marker goes in first and stays: a failure at any later point (a full
+    disk) leaves a directory the same command may clear again."""
     run.path.mkdir(parents=True, exist_ok=True)
     _mark(run.path)
+    if not is_empty_run_dir(run.path):  # a new run's directory holds only its lock file here
+        log(f"clearing incomplete run {run.name} (it restarts from scratch)")
+    remove_run_files(run.path, keep={SWEEP_MARKER})
 
 
 def _mark(path: Path) -> None:
-    (path / SWEEP_MARKER).write_text("created by sweeps.run: it may clear this directory if incomplete\n")
+    if not (path / SWEEP_MARKER).is_file():
+        write_atomic(path / SWEEP_MARKER, "created by sweeps.run: it may clear this directory if incomplete\n")
 
 
 class _Progress:
@@ -267,12 +278,16 @@ def run_sweep(
     if not todo:
         log("nothing to train")
         return SweepResult([r.name for r in done], [], 0, 0.0)
-    # Existing directories are locked first (a process training in one is named), then all
-    # are checked before any is cleared, and only then are the missing ones created.
+    # Existing directories are locked first (a process training in one is named, and nothing
+    # of it is touched), then all are checked before any is cleared, and only then are the
+    # missing ones created and locked; they are checked again under the lock, as another
+    # process may have created one meanwhile. The locks are held until the sweep ends.
     with lock_runs([r.path for r in todo if r.path.is_dir()]):
         for r in todo:
             check_clearable(r)
         with lock_runs([r.path for r in todo]):  # nothing else may train in them meanwhile
+            for r in todo:
+                check_clearable(r)
             for r in todo:
                 _clear(r, log)
             _train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log, workers)
@@ -310,15 +325,23 @@ def _train_groups(
 
 
 def _pack(path: Path) -> bytes:
+    """`path` as a .tar.gz, without its lock file (the scratch directory's: the results
+    directory keeps its own, held by this sweep) or a marker."""
     buf = io.BytesIO()
+    skip = {f"{path.name}/{LOCK_NAME}", f"{path.name}/{SWEEP_MARKER}"}
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        tar.add(path, arcname=path.name)
+        tar.add(path, arcname=path.name, filter=lambda t: None if t.name in skip else t)
     return buf.getvalue()
 
 
 def _unpack(data: bytes, parent: Path) -> None:
+    """Extract member by member, so that a failed write (a full disk) names its file."""
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-        tar.extractall(parent, filter="data")
+        for member in tar:
+            if Path(member.name).name in (LOCK_NAME, SWEEP_MARKER):  # never over the held lock
+                continue
+            with naming(parent / member.name):
+                tar.extract(member, parent, filter="data")
 
 
 def train_group_packed(configs: list[TrainConfig], names: list[str]) -> list[tuple[str, bytes]]:
@@ -386,9 +409,10 @@ def _gather(finished: Any, n_groups: int, what: str, progress: _Progress, log: L
         for name, data in packed:
             dest = group[0].path.parent
             dest.mkdir(parents=True, exist_ok=True)
-            remove_run_files(dest / name)  # what _clear left: the marker and the lock file
+            # _clear left the marker and the lock file: both stay, so a failed unpack leaves a
+            # directory this sweep still holds and the same command clears again.
+            remove_run_files(dest / name, keep={SWEEP_MARKER})
             _unpack(data, dest)
-            _mark(dest / name)
         progress.group_done(i, group)
     if failed:
         raise GroupFailed(f"{len(failed)} of {n_groups} {what}(s) failed (groups {failed}); rerun to retry them")
