@@ -2,7 +2,12 @@
 
 import sys
 
-from kuka_mjx.tools.bench import main
+if __name__ == "__main__":
+    from kuka_mjx.stop import STOP
+
+    STOP.early()  # before the heavy imports below: an early Ctrl-C or SIGTERM is seen, never dropped
+
+from kuka_mjx.tools.bench import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -2,7 +2,12 @@
 
 import sys
 
-from kuka_mjx.study.sweep import main, parse_args
+if __name__ == "__main__":
+    from kuka_mjx.stop import STOP
+
+    STOP.early()  # before the heavy imports below: an early Ctrl-C or SIGTERM is seen, never dropped
+
+from kuka_mjx.study.sweep import main, parse_args  # noqa: E402
 
 __all__ = ["main", "parse_args"]
 

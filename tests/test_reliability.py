@@ -633,3 +633,88 @@ def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_rer
         assert code == 0, err
         assert "clearing incomplete run IF2-s0" in out and run_io.is_complete(run)
         assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
+
+
+# -- 8 (issue 23): every entry point honours Ctrl-C and SIGTERM --------------------------------
+
+
+def _entry_argv(entry: str, run: Path, tmp: Path) -> list[str]:
+    return {
+        "evaluate": ["-m", "kuka_mjx.evaluate", str(run), "--episodes", "20", "--json", str(tmp / "e.json")],
+        "sweeps.run": ["-m", "sweeps.run", *_sweep_args(tmp / "results")],
+        "export": ["-m", "kuka_mjx.export", str(run), "--onnx", str(tmp / "p.onnx")],
+        "rollout": ["-m", "kuka_mjx.rollout", str(run), "--episodes", "3", "--video", str(tmp / "v.mp4")],
+    }[entry]
+
+
+def _start(argv: list[str]) -> subprocess.Popen:
+    """A command in a new process, returned once its signal handler is in place (or after 10 s:
+    a command that never installs one is signalled then)."""
+    proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.time() + 10
+    while not _catches(proc.pid, signal.SIGTERM) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    return proc
+
+
+@pytest.mark.parametrize(
+    ("entry", "delay"),
+    [("evaluate", 0.0), ("evaluate", 6.0), ("sweeps.run", 0.0), ("sweeps.run", 2.5), ("export", 0.0),
+     ("rollout", 0.0)],
+)  # fmt: skip
+def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(tiny_run, tmp_path, entry, delay):
+    """A Ctrl-C during the imports used to be dropped in JAX's gc callback (the command ran on to
+    exit 0, evaluate wrote its --json), a later one a KeyboardInterrupt traceback."""
+    src, _ = tiny_run
+    proc = _start(_entry_argv(entry, src, tmp_path))
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and "Exception ignored" not in err, err
+    assert not (tmp_path / "e.json").exists() and not (tmp_path / "p.onnx").exists()
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(stat.parent.name))
+    return kids
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's wait is missing
+
+
+def test_sigterm_to_a_processes_sweep_stops_its_workers(tmp_path):
+    """SIGTERM used to kill the parent (-15, no message) and leave its workers training on."""
+    argv = ["-m", "sweeps.run", *_sweep_args(tmp_path / "results"), "--backend", "processes", "--workers", "2"]
+    argv[argv.index("--seeds") + 1] = "0,1"  # two groups, one per worker
+    proc = _start(argv)
+    deadline = time.time() + 60
+    while len(workers := [k for k in _children(proc.pid) if "spawn_main" in _cmdline(k)]) < 2:
+        assert time.time() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    time.sleep(1.0)  # the workers are importing or training
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    deadline = time.time() + 30
+    while any(_running(k) for k in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(k) for k in workers), [_cmdline(k) for k in workers if _running(k)]
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")
+    except OSError:
+        return ""

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from kuka_mjx import cli
+from kuka_mjx import cli, stop
 from kuka_mjx.deploy import policy as policy_io
 
 OPSET = 17
@@ -109,6 +109,11 @@ def export_onnx(run_dir: Path, out: Path, overwrite: bool = False) -> Path:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """python -m kuka_mjx.export; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("python -m kuka_mjx.export", lambda: _main(argv))
+
+
+def _main(argv: Sequence[str] | None) -> int:
     p = cli.Parser(prog="python -m kuka_mjx.export", description=__doc__.splitlines()[0])
     p.add_argument("run_dir", type=Path, help="a training run directory (or its policy/ directory)")
     p.add_argument("--onnx", type=Path, required=True, help="where to write the ONNX model (a new file)")

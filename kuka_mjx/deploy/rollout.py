@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
 
@@ -321,6 +321,11 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """python -m kuka_mjx.rollout; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("python -m kuka_mjx.rollout", lambda: _main(argv))
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = parse_args(argv)
     try:
         run(args)

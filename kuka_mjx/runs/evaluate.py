@@ -32,7 +32,7 @@ from typing import Any
 import jax
 from scipy import stats
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.envs.reach import OBS_SIZE
@@ -171,6 +171,11 @@ def format_row(row: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """python -m kuka_mjx.evaluate; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("python -m kuka_mjx.evaluate", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     try:
         if args.magnitude is not None and args.under is None:

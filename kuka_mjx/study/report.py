@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_mjx import cli
+from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
@@ -1073,6 +1073,11 @@ def write_report(results: Path, reps: int = stats.REPS, figures: bool = True) ->
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.report; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("sweeps.report", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
     p.add_argument(

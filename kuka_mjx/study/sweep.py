@@ -38,7 +38,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
@@ -389,8 +389,37 @@ def _run_processes(groups: list[list[Run]], workers: int, progress: _Progress, l
             future = pool.submit(train_group_packed, [r.config for r in group], [r.name for r in group])
             pending[future] = (i, group)
             log(f"group {i}/{len(groups)}: queued for {workers} worker process(es): {', '.join(r.name for r in group)}")
-        finished = ((*pending[f], f.result) for f in concurrent.futures.as_completed(pending))
-        _gather(finished, len(groups), "worker", progress, log)
+        try:
+            _gather(_as_completed(pending), len(groups), "worker", progress, log)
+        except BaseException:  # Ctrl-C, SIGTERM or a failed unpack: no worker may outlive the sweep
+            _stop_workers(pool)
+            raise
+
+
+def _as_completed(pending: dict[Any, tuple[int, list[Run]]]) -> Any:
+    """(index, group, result) as the workers finish; a Ctrl-C or SIGTERM to this process (only a
+    flag, STOP's) is seen within a fraction of a second, not after the running groups."""
+    waiting = set(pending)
+    while waiting:
+        done, waiting = concurrent.futures.wait(waiting, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED)
+        for f in done:
+            yield (*pending[f], f.result)
+        stop.STOP.raise_if_requested()
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor, grace_s: float = 10.0) -> None:
+    """Terminate the pool's worker processes (SIGTERM, then SIGKILL after `grace_s`): their groups
+    train into scratch directories that would be lost anyway, and a re-parented worker idles on."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the pool exposes no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
 def _gather(finished: Any, n_groups: int, what: str, progress: _Progress, log: Log) -> None:
@@ -584,6 +613,11 @@ def base_config(args: argparse.Namespace) -> TrainConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.run; Ctrl-C or SIGTERM: a training group stops at its next evaluation, then exit 130 and one line."""
+    return stop.command("sweeps.run", lambda: _main(argv), immediate=False)
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     try:
         base = base_config(args)
@@ -609,6 +643,7 @@ def main(argv: list[str] | None = None) -> int:
         compare_sequential([r.config for r in runs], args.out)
         return 0
     try:
+        stop.STOP.raise_if_requested()  # a signal during the checks above: nothing was touched yet
         result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task, workers=args.workers)
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import RunError
@@ -212,6 +212,11 @@ def _check_out(out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.transfer; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("sweeps.transfer", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
     p.add_argument("--out", type=Path, required=True, help="where transfer.json, TRANSFER.md, transfer.png go")

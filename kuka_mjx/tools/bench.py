@@ -55,7 +55,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from kuka_mjx import cli
+from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.envs.reach import ASSET, ReachConfig, ReachEnv, ik_joint_step, load_model, rate_limit
@@ -1013,6 +1013,11 @@ def check_out(out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """python -m kuka_mjx.bench; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("python -m kuka_mjx.bench", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     parser = cli.Parser(prog="python -m kuka_mjx.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench_results"), help="folder for bench.json and bench.md")
     parser.add_argument("--quick", action="store_true", help="small sizes and short timings (a smoke test)")
