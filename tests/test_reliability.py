@@ -648,11 +648,11 @@ def _entry_argv(entry: str, run: Path, tmp: Path) -> list[str]:
 
 
 def _start(argv: list[str]) -> subprocess.Popen:
-    """A command in a new process, returned once its signal handler is in place (or after 10 s:
-    a command that never installs one is signalled then)."""
+    """A command in a new process, returned once its signal handler is in place (or after 1 s,
+    during the imports: a command that never installs one is signalled then)."""
     proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)  # fmt: skip
-    deadline = time.time() + 10
+    deadline = time.time() + 1
     while not _catches(proc.pid, signal.SIGTERM) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.01)
     return proc
@@ -660,8 +660,8 @@ def _start(argv: list[str]) -> subprocess.Popen:
 
 @pytest.mark.parametrize(
     ("entry", "delay"),
-    [("evaluate", 0.0), ("evaluate", 6.0), ("sweeps.run", 0.0), ("sweeps.run", 2.5), ("export", 0.0),
-     ("rollout", 0.0)],
+    [("evaluate", 0.0), ("evaluate", 6.0), ("sweeps.run", 0.0), ("sweeps.run", 1.0), ("sweeps.run", 2.5),
+     ("export", 0.0), ("rollout", 0.0)],
 )  # fmt: skip
 def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(tiny_run, tmp_path, entry, delay):
     """A Ctrl-C during the imports used to be dropped in JAX's gc callback (the command ran on to
@@ -718,3 +718,4 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")
     except OSError:
         return ""
+
