@@ -65,6 +65,21 @@ def bounded(lo: int, hi: int) -> Callable[[str], int]:
     return parse
 
 
+def add_config_option(parser: argparse.ArgumentParser, flag: str, help: str) -> None:
+    """A numeric TrainConfig option (None = not given), parsed within its bound in
+    validate.CONFIG_BOUNDS: train.py and sweeps.run take exactly the same values."""
+    _, lo, hi = validate.CONFIG_BOUNDS[flag]
+    if flag in STEP_OPTIONS:  # env-step counts also read as '4e6'
+        assert (lo, hi) == (1, validate.MAX_STEPS), flag
+        parser.add_argument(flag, type=steps, help=help)
+    else:
+        parser.add_argument(flag, type=bounded(lo, hi), help=help)
+
+
+# The options given in env steps (`steps` parses them).
+STEP_OPTIONS = ("--steps", "--eval-every")
+
+
 def magnitude(text: str) -> float:
     """An argparse type: a perturbation magnitude in [0, the largest any kind takes]; each kind's own
     bound (1 m for the paper's kinds, MAX_DELAY steps for a delay, ...) is checked with the scenario."""

@@ -21,6 +21,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as npst
 
+from kuka_mjx import perturbations as pert
+from kuka_mjx import validate
 from kuka_mjx.deploy import export, rollout
 from kuka_mjx.runs import evaluate, loop, train
 from kuka_mjx.study import report, sweep, transfer
@@ -201,3 +203,55 @@ def test_gym_env_constructor_checks_its_arguments_in_one_line(tmp_path, monkeypa
 
     case()
     assert list(tmp_path.iterdir()) == []
+
+
+# -- valid input must be accepted (issue 23): every option's documented range ---------------------
+
+
+def _in_range(flag: str, lo: int, hi: int) -> st.SearchStrategy[tuple[int, str]]:
+    """(value, how it is typed) for a value in [lo, hi]: the ends, anything between, and for
+    env-step options the '4e5' spelling too."""
+    values = st.one_of(st.sampled_from([lo, hi]), st.integers(lo, hi))
+    typed = values.map(lambda v: (v, str(v)))
+    if flag in ("--steps", "--eval-every"):  # env-step counts, documented as e.g. 4e6
+        mantissa_exp = st.tuples(st.integers(1, 9), st.integers(0, 10)).filter(lambda t: lo <= t[0] * 10 ** t[1] <= hi)
+        typed = st.one_of(typed, mantissa_exp.map(lambda t: (t[0] * 10 ** t[1], f"{t[0]}e{t[1]}")))
+    return typed
+
+
+# option -> (TrainConfig field or None, lowest, highest), as each command documents it
+TRAIN_RANGES = {flag: bounds for flag, bounds in validate.CONFIG_BOUNDS.items()}
+SWEEP_RANGES = {
+    **{flag: bounds for flag, bounds in validate.CONFIG_BOUNDS.items() if flag != "--seed"},  # --seeds instead
+    "--batch": (None, 1, sweep.MAX_SEEDS * len(pert.SCENARIO_NAMES)),
+}
+
+
+@pytest.mark.parametrize(("main", "ranges"), [(train.main, TRAIN_RANGES), (sweep.main, SWEEP_RANGES)],
+                         ids=["train", "sweeps.run"])  # fmt: skip
+def test_every_value_in_every_documented_range_is_accepted(main, ranges, tmp_path, monkeypatch):
+    """A wrong rejection (sweeps.run bounded --eval-every, --max-episode-steps and --batch at
+    4096) must fail here: exit 0, and the run trained with exactly the values given."""
+    trained = []
+    monkeypatch.setattr(loop, "train_runs", lambda configs, dirs, **k: trained.append(configs) or [_FINAL] * len(dirs))
+    monkeypatch.chdir(tmp_path)
+    scenario = "--scenario" if main is train.main else "--scenarios"
+    drawn = st.dictionaries(st.sampled_from(sorted(ranges)), st.none(), min_size=1).flatmap(
+        lambda d: st.fixed_dictionaries({flag: _in_range(flag, *ranges[flag][1:]) for flag in d})
+    )
+    outs = iter(range(10**6))
+
+    @fuzz_settings(EXAMPLES)
+    @given(drawn)
+    def case(options: dict[str, tuple[int, str]]) -> None:
+        trained.clear()
+        argv = [scenario, "base", "--out", str(tmp_path / f"out{next(outs)}")]
+        argv += [x for flag, (_, typed) in options.items() for x in (flag, typed)]
+        code, _, err = run_main(main, argv)
+        assert code == 0 and len(trained) >= 1, (argv, code, err)
+        for flag, (value, _) in options.items():
+            field = ranges[flag][0]
+            if field is not None:
+                assert all(c.get(field) == value for configs in trained for c in configs), (argv, flag)
+
+    case()

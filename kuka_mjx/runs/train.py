@@ -30,11 +30,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     # Every option defaults to None so that --resume can tell given options from defaults.
     p.add_argument("--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)")
-    p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), help="random seed (default 0)")
-    p.add_argument("--steps", type=cli.steps, help="total environment steps over all robots, e.g. 4e6 (default 4e6)")
-    p.add_argument(
-        "--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="number of robots sharing the policy (default 30)"
-    )
+    cli.add_config_option(p, "--seed", "random seed (default 0)")
+    cli.add_config_option(p, "--steps", "total environment steps over all robots, e.g. 4e6 (default 4e6)")
+    cli.add_config_option(p, "--robots", "number of robots sharing the policy (default 30)")
     p.add_argument(
         "--magnitude",
         type=cli.magnitude,
@@ -47,11 +45,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=ACTION_MODES,
         help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
     )
-    p.add_argument(
-        "--max-episode-steps",
-        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
-        help="episode time limit in control steps (default 1200)",
-    )
+    cli.add_config_option(p, "--max-episode-steps", "episode time limit in control steps (default 1200)")
     cli.add_arm_options(p)
     cli.add_observation_option(p)
     p.add_argument(
@@ -60,12 +54,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="hyperparameters: default, paper (the paper's (40, 20) networks), fast (2M steps) or legacy "
         "(round one's dynamic arm and PPO) (default default)",
     )
-    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
-    p.add_argument(
-        "--eval-episodes",
-        type=cli.bounded(1, validate.MAX_EPISODES),
-        help="deterministic evaluation episodes per robot (default 2)",
-    )
+    cli.add_config_option(p, "--eval-every", "environment steps between evaluations (default 4e5)")
+    cli.add_config_option(p, "--eval-episodes", "deterministic evaluation episodes per robot (default 2)")
     p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")
     p.add_argument("--describe", action="store_true", help="print the per-robot perturbation table and exit")

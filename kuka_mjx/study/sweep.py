@@ -60,6 +60,8 @@ REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
+# CPUs Ray reserves per group: more cores than any one node has.
+MAX_CPUS_PER_TASK = 4096
 
 Log = Callable[[str], None]
 
@@ -527,28 +529,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--scenarios", default="all", help="'all' (the paper's 17) or a comma list, e.g. base,OF15")
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
-    p.add_argument("--steps", type=cli.steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
+    cli.add_config_option(p, "--steps", "total environment steps per run, e.g. 4e6 (default 4e6)")
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
         default=DEFAULT_PRESET,
         help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
     )
-    p.add_argument("--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="robots sharing the policy (default 30)")
-    p.add_argument(
-        "--max-episode-steps",
-        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
-        help="episode time limit in control steps (default 1200)",
-    )
+    cli.add_config_option(p, "--robots", "robots sharing the policy (default 30)")
+    cli.add_config_option(p, "--max-episode-steps", "episode time limit in control steps (default 1200)")
     cli.add_arm_options(p)
     cli.add_observation_option(p)
     cli.add_magnitudes_option(p)
-    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
-    p.add_argument(
-        "--eval-episodes",
-        type=cli.bounded(1, validate.MAX_EPISODES),
-        help="deterministic evaluation episodes per robot (default 2)",
-    )
+    cli.add_config_option(p, "--eval-every", "environment steps between evaluations (default 4e5)")
+    cli.add_config_option(p, "--eval-episodes", "deterministic evaluation episodes per robot (default 2)")
     p.add_argument(
         "--batch",
         type=cli.bounded(1, MAX_SEEDS * len(pert.SCENARIO_NAMES)),
@@ -579,12 +573,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="train the runs batched and then one by one into DIR/batched and DIR/sequential; print the speedup",
     )
     args = p.parse_args(argv)
-    if args.steps is not None and args.steps <= 0:
-        p.error(f"--steps must be > 0, got {args.steps}")
-    for flag in ("robots", "max_episode_steps", "eval_every", "eval_episodes", "batch", "cpus_per_task"):
-        value = getattr(args, flag)
-        if value is not None and not 0 < value <= 4096:  # 4096: more cores than any one node has
-            p.error(f"--{flag.replace('_', '-')} must be in (0, 4096], got {value}")
+    # The run options' bounds are train.py's (cli.add_config_option); this one is Ray's alone.
+    if not 0 < args.cpus_per_task <= MAX_CPUS_PER_TASK:
+        p.error(f"--cpus-per-task must be in (0, {MAX_CPUS_PER_TASK}], got {args.cpus_per_task}")
     if args.address is not None and args.backend != "ray":
         p.error("--address needs --backend ray")
     if args.workers is not None and args.backend != "processes":
