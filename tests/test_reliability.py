@@ -719,3 +719,67 @@ def _cmdline(pid: int) -> str:
     except OSError:
         return ""
 
+
+# -- 9 (issue 23): every file a command writes is replaced atomically, and named when it fails -----
+
+
+def _fill(disk: Path, leave: int) -> None:
+    free = os.statvfs(disk)
+    (disk / "filler").write_bytes(bytes(max(0, free.f_bavail * free.f_frsize - leave)))
+
+
+def _full_at(monkeypatch, cls: type, method: str) -> None:
+    """Where mounting is not allowed: `cls.method` writes a few bytes of its file, then the disk is full."""
+
+    def full(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"\x89PNG")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cls, method, full)
+
+
+def test_report_on_a_full_disk_is_one_line_naming_the_file_and_leaves_no_empty_figure(tiny_run, tmp_path,
+                                                                                        monkeypatch):  # fmt: skip
+    """A 62-line traceback and a 0-byte fig2_score.png, before."""
+    from matplotlib.figure import Figure
+
+    from kuka_mjx.study import report
+
+    src, _ = tiny_run
+    with small_disk(tmp_path / "disk", "4m") as mounted:
+        results = tmp_path / "disk" / "results"
+        shutil.copytree(src, results / "IF2-s0")
+        if mounted:
+            _fill(tmp_path / "disk", 40 * 1024)  # less than any figure
+        else:
+            _full_at(monkeypatch, Figure, "savefig")
+        code, _, err = run_main(report.main, [str(results), "--reps", "100"])
+        assert code == 2 and err.count("\n") == 1 and "No space left on device" in err, err
+        assert f"cannot write {results}" in err and "Traceback" not in err, err
+        written = [p for p in results.iterdir() if p.is_file()]
+        assert all(p.stat().st_size > 0 for p in written), [(p.name, p.stat().st_size) for p in written]
+        assert not list(results.glob("*.tmp")), list(results.iterdir())
+
+
+def test_rollout_video_on_a_full_disk_is_one_line_and_leaves_no_empty_video(exported_run, tmp_path, monkeypatch):
+    """A 34-line traceback and a 0-byte v.mp4, before."""
+    from kuka_mjx.deploy import rollout
+
+    with small_disk(tmp_path / "disk", "1m") as mounted:
+        video = tmp_path / "disk" / "v.mp4"
+        if mounted:
+            _fill(tmp_path / "disk", 4 * 1024)
+        else:
+            import mediapy
+
+            monkeypatch.setattr(mediapy, "write_video", lambda path, *a, **k: _full_at_once(path))
+        code, _, err = run_main_fd(rollout.main, [str(exported_run.path), "--episodes", "1", "--video", str(video)])
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"cannot write --video {video}" in err and "Traceback" not in err, err
+        assert not video.exists() and not list(video.parent.glob("*.tmp")), list(video.parent.iterdir())
+
+
+def _full_at_once(path: Path) -> None:
+    Path(path).write_bytes(b"")
+    raise OSError(errno.ENOSPC, "No space left on device")
+

@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -31,6 +33,7 @@ import numpy as np
 from kuka_mjx import cli, stop, validate
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
+from kuka_mjx.runs.rundir import replace_atomic
 
 if TYPE_CHECKING:
     import mujoco
@@ -316,7 +319,13 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
     import mediapy
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    mediapy.write_video(path, frames, fps=fps)
+    try:  # encoded next to `path`, then renamed over it: a full disk leaves no 0-byte video
+        replace_atomic(path, lambda tmp: mediapy.write_video(tmp, frames, fps=fps))
+    except (OSError, RuntimeError) as e:  # mediapy: ffmpeg's exit status as a RuntimeError
+        reason = e.strerror if isinstance(e, OSError) and e.strerror else " ".join(str(e).split())[:200]
+        if os.strerror(errno.ENOSPC) in str(e):  # ffmpeg's log names the temporary file, not --video
+            reason = os.strerror(errno.ENOSPC)
+        raise RolloutError(f"cannot write --video {path} ({reason})") from None
     print(f"wrote {path}: {len(frames)} frames at {fps:g} fps")
 
 

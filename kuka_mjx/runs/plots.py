@@ -9,6 +9,7 @@ import numpy as np
 
 from kuka_mjx.runs.config import config_from_json
 from kuka_mjx.runs.metrics import group_sizes
+from kuka_mjx.runs.rundir import replace_atomic
 
 
 def plot_curves(run_dir: Path, title: str | None = None) -> Path:
@@ -39,6 +40,6 @@ def plot_curves(run_dir: Path, title: str | None = None) -> Path:
     fig.suptitle(title or f"{config.scenario}: {n_pert} of {config.robots} robots perturbed (seed {config.seed})")
     fig.tight_layout()
     out = run_dir / "curves.png"
-    fig.savefig(out, dpi=110)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)
     return out

@@ -16,7 +16,7 @@ import os
 import shutil
 import socket
 import tempfile
-from collections.abc import Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterator, Sequence
 from pathlib import Path
 
 import filelock
@@ -61,8 +61,37 @@ def write_atomic(path: Path, text: str) -> None:
             tmp.unlink(missing_ok=True)
         raise
     os.replace(tmp, path)
-    # The rename itself reaches the disk only with the directory's entry.
-    fd = os.open(path.parent, os.O_RDONLY)
+    _fsync_dir(path.parent)  # the rename itself reaches the disk only with the directory's entry
+
+
+def replace_atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """`write(tmp)` writes the whole file at `tmp` (a figure's savefig, a video encoder), which
+    then replaces `path` as in `write_atomic`. `tmp` keeps `path`'s name (encoders read the format
+    from it) inside a `<name>.tmp` directory next to it (a temporary, to remove_run_files). A
+    failure leaves `path` as it was (never a 0-byte file) and no temporary, and an OSError names
+    `path`."""
+    scratch = path.with_name(path.name + ".tmp")
+    tmp = scratch / path.name
+    try:
+        with naming(path):
+            shutil.rmtree(scratch, ignore_errors=True)  # what a killed writer left
+            scratch.mkdir()
+            write(tmp)
+            if not tmp.is_file():
+                raise OSError(errno.EIO, "nothing was written", str(path))
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, path)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:

@@ -39,6 +39,7 @@ from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import stats
 
 GROUPS = ("all", "clean", "perturbed")
@@ -713,7 +714,7 @@ def plot_grid(
     fig.suptitle(title)
     # fixed margins: tight_layout measured every label of the 15 panels and took most of the time
     fig.subplots_adjust(left=0.07, right=0.98, bottom=1.0 / (2.9 * rows), top=1 - 0.9 / (2.9 * rows), hspace=0.35)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -752,7 +753,7 @@ def plot_final(study: Study, out: Path) -> Path:
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.suptitle("Final success over seeds (seeds in brackets): mean and IQM, 95 % expanded bootstrap intervals")
     fig.subplots_adjust(left=0.12, right=0.98, bottom=0.7 / height, top=1 - 0.75 / height, wspace=0.08)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -796,7 +797,7 @@ def plot_profiles(study: Study, out: Path) -> Path:
         axes[row][0].set_ylabel(f"fraction of seeds, {group} robots,\nwith final success > tau", fontsize=8)
     fig.suptitle("Performance profiles (rliable) of final success, 95 % bands; base's clean robots in both rows")
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.09, top=0.9, wspace=0.08, hspace=0.3)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -1068,7 +1069,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
 def write_report(results: Path, reps: int = stats.REPS, figures: bool = True) -> Path:
     text = render(results, reps, figures)
     path = results / "REPORT.md"
-    path.write_text(text + "\n")
+    write_atomic(path, text + "\n")
     return path
 
 
@@ -1098,6 +1099,8 @@ def _main(argv: list[str] | None) -> int:
         path = write_report(args.results, args.reps)
     except ReportError as e:
         p.error(str(e))
+    except OSError as e:  # a full disk: the file named, the earlier report's files intact
+        p.error(f"cannot write {e.filename or args.results} ({e.strerror or e})")
     print(f"wrote {path}")
     return 0
 

@@ -26,6 +26,7 @@ import numpy as np
 from scipy import stats
 
 from kuka_mjx.runs.config import config_from_json
+from kuka_mjx.runs.rundir import replace_atomic
 from kuka_mjx.study import stats as study_stats
 
 
@@ -105,7 +106,7 @@ def plot_curves(named: dict[str, Path], group: str, out: Path, scenario: str | N
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title("base on the original arm: mean over seeds, band from worst to best seed", fontsize=9)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=110))
     plt.close(fig)
 
 

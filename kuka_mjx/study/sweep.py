@@ -496,7 +496,7 @@ def compare_sequential(configs: Sequence[TrainConfig], root: Path, log: Log = pr
         "batched_env_steps_per_s": steps / batched_s,
         "sequential_env_steps_per_s": steps / sequential_s,
     }
-    (root / "speedup.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_atomic(root / "speedup.json", json.dumps(result, indent=2) + "\n")
     log(
         f"batched: {batched_s:,.1f}s ({result['batched_env_steps_per_s']:,.0f} env-steps/s); "
         f"one after another: {sequential_s:,.1f}s ({result['sequential_env_steps_per_s']:,.0f} env-steps/s); "

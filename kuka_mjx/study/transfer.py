@@ -31,7 +31,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import RunError
 from kuka_mjx.runs.evaluate import evaluate_matrix, wilson
-from kuka_mjx.runs.rundir import check_writable_dir, write_atomic
+from kuka_mjx.runs.rundir import check_writable_dir, replace_atomic, write_atomic
 from kuka_mjx.study import seeds
 
 OUTPUTS = frozenset({"transfer.json", "TRANSFER.md", "transfer.png"})
@@ -197,7 +197,9 @@ def plot(state: dict[str, Any], out: Path) -> None:
     ax.set(xlabel="deployed with every robot under", ylabel="trained under")
     fig.colorbar(image, ax=ax, label="success (mean over seeds)")
     fig.tight_layout()
-    fig.savefig(out, dpi=110, bbox_inches="tight")  # the colour bar's label stays inside
+    replace_atomic(
+        out, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    )  # the colour bar's label stays inside
     plt.close(fig)
 
 
