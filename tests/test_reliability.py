@@ -783,3 +783,29 @@ def _full_at_once(path: Path) -> None:
     Path(path).write_bytes(b"")
     raise OSError(errno.ENOSPC, "No space left on device")
 
+
+# -- 10 (issue 23): config.json records what produced the run --------------------------------------
+
+
+def test_config_json_records_kuka_mjx_git_and_python_and_old_files_still_load(tiny_config, tmp_path):
+    import importlib.metadata
+    import json
+    import platform
+
+    from kuka_mjx.runs.config import config_from_json, config_to_json
+
+    doc = config_to_json(tiny_config)
+    v = doc["versions"]
+    assert v["kuka_mjx"] == importlib.metadata.version("kuka_mjx") and v["python"] == platform.python_version()
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # this checkout: its commit, marked when files differ from it
+        assert v["git_commit"] in (head.stdout.strip(), head.stdout.strip() + "-dirty"), v
+    else:
+        assert v["git_commit"] is None
+    assert v["jax"] == importlib.metadata.version("jax")
+    for versions in (v, None, {"jax": "0.4.1"}, {"future": {"nested": [1]}}):  # new, none (old files), others
+        run = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        run.mkdir()
+        written = {"config": doc["config"], **({"versions": versions} if versions is not None else {})}
+        (run / "config.json").write_text(json.dumps(written))
+        assert config_from_json(run) == tiny_config

@@ -8,6 +8,9 @@ import datetime
 import functools
 import importlib.metadata
 import json
+import platform
+import re
+import subprocess
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -158,10 +161,42 @@ def default_out_dir(config: TrainConfig, root: Path = Path("runs")) -> Path:
 
 
 def config_to_json(config: TrainConfig) -> dict[str, Any]:
+    """config.json's document. Readers use "config" only: "versions" (absent from old files,
+    and growing over time) only records what ran."""
+    return {"config": dataclasses.asdict(config), "versions": versions()}
+
+
+def versions() -> dict[str, str | None]:
+    """What produced a run: kuka_mjx's version, its git commit (None outside a git checkout),
+    Python's version and the numerical packages'."""
     return {
-        "config": dataclasses.asdict(config),
-        "versions": {p: importlib.metadata.version(p) for p in PACKAGES},
+        "kuka_mjx": importlib.metadata.version("kuka_mjx"),
+        "git_commit": git_commit(),
+        "python": platform.python_version(),
+        **{p: importlib.metadata.version(p) for p in PACKAGES},
     }
+
+
+@functools.cache
+def git_commit() -> str | None:
+    """HEAD of the git checkout kuka_mjx is imported from (an editable install), with "-dirty"
+    when tracked files differ from it; None for an installed package or without git."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        top = subprocess.run(["git", "-C", str(root), "rev-parse", "--show-toplevel"], capture_output=True,
+                             text=True, timeout=10)  # fmt: skip
+        if top.returncode != 0 or Path(top.stdout.strip()).resolve() != root:  # some other repository's
+            return None
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)  # fmt: skip
+        dirty = subprocess.run(["git", "-C", str(root), "diff", "--quiet", "HEAD", "--"], capture_output=True,
+                               timeout=30)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = head.stdout.strip()
+    if head.returncode != 0 or not re.fullmatch(r"[0-9a-f]{40}", commit):
+        return None
+    return commit + ("-dirty" if dirty.returncode == 1 else "")
 
 
 def config_from_json(path: Path) -> TrainConfig:
