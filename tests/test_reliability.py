@@ -809,3 +809,33 @@ def test_config_json_records_kuka_mjx_git_and_python_and_old_files_still_load(ti
         written = {"config": doc["config"], **({"versions": versions} if versions is not None else {})}
         (run / "config.json").write_text(json.dumps(written))
         assert config_from_json(run) == tiny_config
+
+
+# -- 11 (issue 23): what a report or a render used to refuse --------------------------------------
+
+
+def test_report_reads_a_results_directory_despite_an_incomplete_run_cut_off_mid_append(tiny_run, tmp_path):
+    """One run killed mid-append (its last metrics.csv row half written) made sweeps.report
+    refuse the whole directory, though it leaves incomplete runs out of the statistics."""
+    import json
+
+    from kuka_mjx.study import report
+
+    src, _ = tiny_run
+    results = tmp_path / "results"
+    shutil.copytree(src, results / "IF2-s0")
+    cut = cut_before_last_checkpoint(src, results / "IF2-s1")
+    doc = json.loads((cut / "config.json").read_text())
+    doc["config"]["seed"] = 1
+    (cut / "config.json").write_text(json.dumps(doc))
+    text = (cut / "metrics.csv").read_text()
+    half = text[: text.rstrip("\n").rfind("\n") + 12]  # the last row cut off in its first fields
+    (cut / "metrics.csv").write_text(half)
+    runs = {r.name: r for r in report.load_runs(results)}
+    assert runs["IF2-s0"].complete and not runs["IF2-s1"].complete
+    assert len(runs["IF2-s1"].steps) == len(text.splitlines()) - 2  # the header and the cut-off row
+    assert list(runs["IF2-s1"].steps) == list(runs["IF2-s0"].steps[:-1])
+    (results / "IF2-s0" / "metrics.csv").write_text(half)  # a complete run's: still an error
+    with pytest.raises(report.ReportError, match="IF2-s0"):
+        report.load_runs(results)
+

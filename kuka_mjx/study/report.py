@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import io
 import json
 import math
 import sys
@@ -179,7 +180,11 @@ def load_runs(results: Path) -> list[RunData]:
             continue
         try:  # the report reads the evaluations; older files lack later training fields (the losses)
             with open(d / "metrics.csv", newline="") as f:
-                rows = list(csv.DictReader(f))
+                text = f.read()
+            if not run_io.is_complete(d) and not text.endswith("\n"):
+                # a row cut off mid-append (a kill) in a run still training: dropped, as a resume drops it
+                text = text[: text.rfind("\n") + 1]
+            rows = list(csv.DictReader(io.StringIO(text, newline="")))
             metrics = {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", *run_io.EVAL_FIELDS)}
         except (OSError, csv.Error, KeyError, TypeError, ValueError) as e:  # ValueError: bad UTF-8 too
             raise ReportError(f"{d / 'metrics.csv'}: unreadable ({type(e).__name__}: {e})") from e
