@@ -839,3 +839,18 @@ def test_report_reads_a_results_directory_despite_an_incomplete_run_cut_off_mid_
     with pytest.raises(report.ReportError, match="IF2-s0"):
         report.load_runs(results)
 
+
+def test_frames_larger_than_the_scenes_offscreen_buffer_are_rendered(tmp_path):
+    """--size 1280x720 was refused ("exceeds the scene's 640x480") though 1-4096 px is documented."""
+    from kuka_mjx.deploy.render import import_simulator, make_renderer
+
+    _, mujoco_reach = import_simulator()
+    env = mujoco_reach.MujocoReach()
+    env.reset(0)
+    renderer = make_renderer(env.model, 720, 1280)
+    try:
+        renderer.update_scene(env.data)
+        frame = renderer.render()
+    finally:
+        renderer.close()
+    assert frame.shape == (720, 1280, 3) and frame.std() > 0  # a drawn scene, not a blank buffer

@@ -64,9 +64,10 @@ def make_renderer(model: mujoco.MjModel, height: int, width: int) -> mujoco.Rend
     """An offscreen renderer, or a RenderError naming the fix when no GL context can be made."""
     import mujoco
 
-    limit = (model.vis.global_.offwidth, model.vis.global_.offheight)
-    if width > limit[0] or height > limit[1]:
-        raise RenderError(f"frame {width}x{height} exceeds the scene's {limit[0]}x{limit[1]}; pass a smaller --size")
+    # The offscreen buffer is allocated with the context at the model's size (the MJCF's 640x480):
+    # grown to the frame asked for (the callers bound it by validate.MAX_FRAME), not refused.
+    vis = model.vis.global_
+    vis.offwidth, vis.offheight = max(vis.offwidth, width), max(vis.offheight, height)
     hook, failure = sys.unraisablehook, ""
     # A failed Renderer.__init__ leaves a half-built object whose __del__ raises again,
     # and GLFW warns on stderr: keep both quiet so the error stays one line. The object
