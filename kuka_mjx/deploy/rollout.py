@@ -33,7 +33,6 @@ import numpy as np
 from kuka_mjx import cli, stop, validate
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
-from kuka_mjx.runs.rundir import replace_atomic
 
 if TYPE_CHECKING:
     import mujoco
@@ -317,6 +316,8 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
     """An H.264 mp4 through the ffmpeg binary imageio-ffmpeg ships."""
     import imageio_ffmpeg
     import mediapy
+
+    from kuka_mjx.runs.rundir import replace_atomic  # here: at the top it would import MuJoCo before its GL checks
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     try:  # encoded next to `path`, then renamed over it: a full disk leaves no 0-byte video
