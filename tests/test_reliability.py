@@ -6,6 +6,7 @@ one update each on the already-compiled program.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import errno
 import io
@@ -15,6 +16,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -502,3 +504,353 @@ def test_a_failed_write_in_training_is_one_line_for_train_and_sweeps(tmp_path, m
     assert not run.exists()  # nothing of it can be resumed: removed, as after an early Ctrl-C
     code, _, err = run_main(sweep.main, _sweep_args(tmp_path / "results"))
     assert code == 2 and err.count("\n") == 1 and "(Input/output error); fix it and rerun" in err, err
+
+
+# -- 7 (issue 23): a sweep holds its runs' locks for their whole life ----------------------
+
+# sweeps.run in a second process, its training replaced by a stand-in that puts a resumable
+# run's files ($KUKA_TEST_SRC, if set) into each run directory, says so and waits: everything
+# before it (locking, checking, clearing) is the real sweep's.
+SLOW_SWEEP = """
+import os, shutil, sys, time
+from pathlib import Path
+from kuka_mjx.runs import loop
+
+def training(configs, run_dirs, **kwargs):
+    src = os.environ.get("KUKA_TEST_SRC")
+    for d in run_dirs:
+        if src:
+            shutil.copytree(src, d, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".lock"))
+        else:
+            (Path(d) / "config.json").write_text("{}")
+    print("training", flush=True)
+    time.sleep(120)
+
+loop.train_runs = training
+from kuka_mjx.study import sweep
+sys.exit(sweep.main(sys.argv[1:]))
+"""
+
+
+@contextlib.contextmanager
+def sweep_training_in_another_process(argv: list[str], src: Path | None = None):
+    env = {**os.environ, **({"KUKA_TEST_SRC": str(src)} if src else {})}
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_SWEEP, *argv], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:  # the sweep's own log lines come first
+            if line.strip() == "training":
+                break
+        else:
+            pytest.fail(f"the sweep never started training: {proc.communicate()}")
+        yield proc.pid
+    finally:
+        proc.kill()
+        proc.communicate()
+
+
+def test_a_training_sweep_holds_its_lock_and_train_resume_is_refused(resumable, tmp_path):
+    """The sweep used to delete its runs' lock files as it cleared them, keeping a lock on a
+    deleted file: `train.py --resume` on a run the sweep trained was accepted."""
+    out = tmp_path / "results"
+    run = out / "IF2-s0"
+    with sweep_training_in_another_process(_sweep_args(out), src=resumable) as pid:
+        assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
+        before = snapshot(run)
+        code, _, err = run_main(train.main, ["--resume", str(run)])
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        assert snapshot(run) == before
+        with pytest.raises(run_io.RunError, match=f"in use by pid {pid}"), rundir.lock_runs([run]):
+            pass
+
+
+def test_a_second_sweep_on_the_same_out_touches_nothing_of_a_running_one(tmp_path):
+    """A second sweep used to clear the running one's "incomplete" run (deleting its
+    config.json): it must see the lock before deciding anything, and exit 2 naming the holder."""
+    out = tmp_path / "results"
+    run = out / "IF2-s0"
+    with sweep_training_in_another_process(_sweep_args(out)) as pid:
+        before = snapshot(run)
+        argv = [*_sweep_args(out)[:3], "0,1", *_sweep_args(out)[4:]]
+        code, _, err = run_main(sweep.main, argv)
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        assert snapshot(run) == before and (run / rundir.LOCK_NAME).is_file()
+        assert sorted(p.name for p in out.iterdir()) == ["IF2-s0"]  # nothing created either
+
+
+def test_remove_run_files_leaves_a_held_lock_file_alone(tmp_path):
+    run = tmp_path / "run"
+    with rundir.lock_runs([run]):
+        (run / "config.json").write_text("{}")
+        rundir.remove_run_files(run)
+        assert [p.name for p in run.iterdir()] == [rundir.LOCK_NAME]
+    with held_by_another_process(run) as pid:
+        rundir.remove_run_files(run)
+        assert [p.name for p in run.iterdir()] == [rundir.LOCK_NAME]
+        with pytest.raises(run_io.RunError, match=f"in use by pid {pid}"), rundir.lock_runs([run]):
+            pass
+    rundir.remove_run_files(run)  # no one holds it: the directory goes, as before
+    assert not run.exists()
+
+
+class _InThreads(concurrent.futures.ThreadPoolExecutor):
+    """The processes backend's pool, in threads: its groups then share this session's compiled program."""
+
+    def __init__(self, workers: int, mp_context: object = None) -> None:
+        super().__init__(workers)
+
+
+def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_reruns(tmp_path, monkeypatch):
+    """As root: the results on a 2 MB tmpfs filled up to 100 kB free, so that unpacking the
+    worker's run directory runs out of space. It used to delete the run's marker (and lock)
+    first: the rerun then refused the directory. Where mounting is not allowed, the unpack's
+    writes raise ENOSPC instead."""
+    monkeypatch.setattr(sweep.concurrent.futures, "ProcessPoolExecutor", _InThreads)
+    argv = [*_sweep_args(tmp_path / "disk" / "results"), "--backend", "processes", "--workers", "1"]
+    run = tmp_path / "disk" / "results" / "IF2-s0"
+    real_extract = tarfile.TarFile.extract
+    with small_disk(tmp_path / "disk", "2m") as mounted:
+        filler = tmp_path / "disk" / "filler"
+        if mounted:
+            free = os.statvfs(filler.parent)
+            filler.write_bytes(bytes(free.f_bavail * free.f_frsize - 100 * 1024))
+        else:
+
+            def full(self, member, path="", **kwargs):
+                if str(member.name).endswith("metrics.csv"):
+                    raise OSError(errno.ENOSPC, "No space left on device")
+                return real_extract(self, member, path, **kwargs)
+
+            monkeypatch.setattr(tarfile.TarFile, "extract", full)
+        code, _, err = run_main(sweep.main, argv)
+        assert code == 2 and err.count("\n") == 1, err
+        assert "No space left on device" in err and str(run) in err, err  # names the file it failed on
+        assert (run / rundir.SWEEP_MARKER).is_file() and not run_io.is_complete(run)
+        filler.unlink(missing_ok=True)
+        monkeypatch.setattr(tarfile.TarFile, "extract", real_extract)
+        code, out, err = run_main(sweep.main, argv)
+        assert code == 0, err
+        assert "clearing incomplete run IF2-s0" in out and run_io.is_complete(run)
+        assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
+
+
+# -- 8 (issue 23): every entry point honours Ctrl-C and SIGTERM --------------------------------
+
+
+def _entry_argv(entry: str, run: Path, tmp: Path) -> list[str]:
+    return {
+        "evaluate": ["-m", "kuka_mjx.evaluate", str(run), "--episodes", "20", "--json", str(tmp / "e.json")],
+        "sweeps.run": ["-m", "sweeps.run", *_sweep_args(tmp / "results")],
+        "export": ["-m", "kuka_mjx.export", str(run), "--onnx", str(tmp / "p.onnx")],
+        "rollout": ["-m", "kuka_mjx.rollout", str(run), "--episodes", "3", "--video", str(tmp / "v.mp4")],
+    }[entry]
+
+
+def _start(argv: list[str]) -> subprocess.Popen:
+    """A command in a new process, returned once its signal handler is in place (or after 1 s,
+    during the imports: a command that never installs one is signalled then)."""
+    proc = subprocess.Popen([sys.executable, *argv], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.time() + 1
+    while not _catches(proc.pid, signal.SIGTERM) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    return proc
+
+
+@pytest.mark.parametrize(
+    ("entry", "delay"),
+    [("evaluate", 0.0), ("evaluate", 6.0), ("sweeps.run", 0.0), ("sweeps.run", 1.0), ("sweeps.run", 2.5),
+     ("export", 0.0), ("rollout", 0.0)],
+)  # fmt: skip
+def test_ctrl_c_at_any_moment_is_exit_130_and_one_line(tiny_run, tmp_path, entry, delay):
+    """A Ctrl-C during the imports used to be dropped in JAX's gc callback (the command ran on to
+    exit 0, evaluate wrote its --json), a later one a KeyboardInterrupt traceback."""
+    src, _ = tiny_run
+    proc = _start(_entry_argv(entry, src, tmp_path))
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err and "Exception ignored" not in err, err
+    assert not (tmp_path / "e.json").exists() and not (tmp_path / "p.onnx").exists()
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            if int(stat.read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(stat.parent.name))
+    return kids
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's wait is missing
+
+
+def test_sigterm_to_a_processes_sweep_stops_its_workers(tmp_path):
+    """SIGTERM used to kill the parent (-15, no message) and leave its workers training on."""
+    argv = ["-m", "sweeps.run", *_sweep_args(tmp_path / "results"), "--backend", "processes", "--workers", "2"]
+    argv[argv.index("--seeds") + 1] = "0,1"  # two groups, one per worker
+    proc = _start(argv)
+    deadline = time.time() + 60
+    while len(workers := [k for k in _children(proc.pid) if "spawn_main" in _cmdline(k)]) < 2:
+        assert time.time() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.1)
+    time.sleep(1.0)  # the workers are importing or training
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    deadline = time.time() + 30
+    while any(_running(k) for k in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(k) for k in workers), [_cmdline(k) for k in workers if _running(k)]
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ")
+    except OSError:
+        return ""
+
+
+# -- 9 (issue 23): every file a command writes is replaced atomically, and named when it fails -----
+
+
+def _fill(disk: Path, leave: int) -> None:
+    free = os.statvfs(disk)
+    (disk / "filler").write_bytes(bytes(max(0, free.f_bavail * free.f_frsize - leave)))
+
+
+def _full_at(monkeypatch, cls: type, method: str) -> None:
+    """Where mounting is not allowed: `cls.method` writes a few bytes of its file, then the disk is full."""
+
+    def full(self, path, *args, **kwargs):
+        Path(path).write_bytes(b"\x89PNG")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(cls, method, full)
+
+
+def test_report_on_a_full_disk_is_one_line_naming_the_file_and_leaves_no_empty_figure(tiny_run, tmp_path,
+                                                                                        monkeypatch):  # fmt: skip
+    """A 62-line traceback and a 0-byte fig2_score.png, before."""
+    from matplotlib.figure import Figure
+
+    from kuka_mjx.study import report
+
+    src, _ = tiny_run
+    with small_disk(tmp_path / "disk", "4m") as mounted:
+        results = tmp_path / "disk" / "results"
+        shutil.copytree(src, results / "IF2-s0")
+        if mounted:
+            _fill(tmp_path / "disk", 40 * 1024)  # less than any figure
+        else:
+            _full_at(monkeypatch, Figure, "savefig")
+        code, _, err = run_main(report.main, [str(results), "--reps", "100"])
+        assert code == 2 and err.count("\n") == 1 and "No space left on device" in err, err
+        assert f"cannot write {results}" in err and "Traceback" not in err, err
+        written = [p for p in results.iterdir() if p.is_file()]
+        assert all(p.stat().st_size > 0 for p in written), [(p.name, p.stat().st_size) for p in written]
+        assert not list(results.glob("*.tmp")), list(results.iterdir())
+
+
+def test_rollout_video_on_a_full_disk_is_one_line_and_leaves_no_empty_video(exported_run, tmp_path, monkeypatch):
+    """A 34-line traceback and a 0-byte v.mp4, before."""
+    from kuka_mjx.deploy import rollout
+
+    with small_disk(tmp_path / "disk", "1m") as mounted:
+        video = tmp_path / "disk" / "v.mp4"
+        if mounted:
+            _fill(tmp_path / "disk", 4 * 1024)
+        else:
+            import mediapy
+
+            monkeypatch.setattr(mediapy, "write_video", lambda path, *a, **k: _full_at_once(path))
+        code, _, err = run_main_fd(rollout.main, [str(exported_run.path), "--episodes", "1", "--video", str(video)])
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert f"cannot write --video {video}" in err and "Traceback" not in err, err
+        assert not video.exists() and not list(video.parent.glob("*.tmp")), list(video.parent.iterdir())
+
+
+def _full_at_once(path: Path) -> None:
+    Path(path).write_bytes(b"")
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+# -- 10 (issue 23): config.json records what produced the run --------------------------------------
+
+
+def test_config_json_records_kuka_mjx_git_and_python_and_old_files_still_load(tiny_config, tmp_path):
+    import importlib.metadata
+    import json
+    import platform
+
+    from kuka_mjx.runs.config import config_from_json, config_to_json
+
+    doc = config_to_json(tiny_config)
+    v = doc["versions"]
+    assert v["kuka_mjx"] == importlib.metadata.version("kuka_mjx") and v["python"] == platform.python_version()
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True)
+    if head.returncode == 0:  # this checkout: its commit, marked when files differ from it
+        assert v["git_commit"] in (head.stdout.strip(), head.stdout.strip() + "-dirty"), v
+    else:
+        assert v["git_commit"] is None
+    assert v["jax"] == importlib.metadata.version("jax")
+    for versions in (v, None, {"jax": "0.4.1"}, {"future": {"nested": [1]}}):  # new, none (old files), others
+        run = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        run.mkdir()
+        written = {"config": doc["config"], **({"versions": versions} if versions is not None else {})}
+        (run / "config.json").write_text(json.dumps(written))
+        assert config_from_json(run) == tiny_config
+
+
+# -- 11 (issue 23): what a report or a render used to refuse --------------------------------------
+
+
+def test_report_reads_a_results_directory_despite_an_incomplete_run_cut_off_mid_append(tiny_run, tmp_path):
+    """One run killed mid-append (its last metrics.csv row half written) made sweeps.report
+    refuse the whole directory, though it leaves incomplete runs out of the statistics."""
+    import json
+
+    from kuka_mjx.study import report
+
+    src, _ = tiny_run
+    results = tmp_path / "results"
+    shutil.copytree(src, results / "IF2-s0")
+    cut = cut_before_last_checkpoint(src, results / "IF2-s1")
+    doc = json.loads((cut / "config.json").read_text())
+    doc["config"]["seed"] = 1
+    (cut / "config.json").write_text(json.dumps(doc))
+    text = (cut / "metrics.csv").read_text()
+    half = text[: text.rstrip("\n").rfind("\n") + 12]  # the last row cut off in its first fields
+    (cut / "metrics.csv").write_text(half)
+    runs = {r.name: r for r in report.load_runs(results)}
+    assert runs["IF2-s0"].complete and not runs["IF2-s1"].complete
+    assert len(runs["IF2-s1"].steps) == len(text.splitlines()) - 2  # the header and the cut-off row
+    assert list(runs["IF2-s1"].steps) == list(runs["IF2-s0"].steps[:-1])
+    (results / "IF2-s0" / "metrics.csv").write_text(half)  # a complete run's: still an error
+    with pytest.raises(report.ReportError, match="IF2-s0"):
+        report.load_runs(results)
+
+
+def test_frames_larger_than_the_scenes_offscreen_buffer_are_rendered(tmp_path):
+    """--size 1280x720 was refused ("exceeds the scene's 640x480") though 1-4096 px is documented."""
+    from kuka_mjx.deploy.render import import_simulator, make_renderer
+
+    _, mujoco_reach = import_simulator()
+    env = mujoco_reach.MujocoReach()
+    env.reset(0)
+    renderer = make_renderer(env.model, 720, 1280)
+    try:
+        renderer.update_scene(env.data)
+        frame = renderer.render()
+    finally:
+        renderer.close()
+    assert frame.shape == (720, 1280, 3) and frame.std() > 0  # a drawn scene, not a blank buffer

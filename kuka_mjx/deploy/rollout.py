@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
 import json
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -28,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
 
@@ -315,12 +317,25 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
     import imageio_ffmpeg
     import mediapy
 
+    from kuka_mjx.runs.rundir import replace_atomic  # here: at the top it would import MuJoCo before its GL checks
+
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-    mediapy.write_video(path, frames, fps=fps)
+    try:  # encoded next to `path`, then renamed over it: a full disk leaves no 0-byte video
+        replace_atomic(path, lambda tmp: mediapy.write_video(tmp, frames, fps=fps))
+    except (OSError, RuntimeError) as e:  # mediapy: ffmpeg's exit status as a RuntimeError
+        reason = e.strerror if isinstance(e, OSError) and e.strerror else " ".join(str(e).split())[:200]
+        if os.strerror(errno.ENOSPC) in str(e):  # ffmpeg's log names the temporary file, not --video
+            reason = os.strerror(errno.ENOSPC)
+        raise RolloutError(f"cannot write --video {path} ({reason})") from None
     print(f"wrote {path}: {len(frames)} frames at {fps:g} fps")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """python -m kuka_mjx.rollout; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("python -m kuka_mjx.rollout", lambda: _main(argv))
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = parse_args(argv)
     try:
         run(args)

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import io
 import json
 import math
 import sys
@@ -35,10 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kuka_mjx import cli
+from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import stats
 
 GROUPS = ("all", "clean", "perturbed")
@@ -178,7 +180,11 @@ def load_runs(results: Path) -> list[RunData]:
             continue
         try:  # the report reads the evaluations; older files lack later training fields (the losses)
             with open(d / "metrics.csv", newline="") as f:
-                rows = list(csv.DictReader(f))
+                text = f.read()
+            if not run_io.is_complete(d) and not text.endswith("\n"):
+                # a row cut off mid-append (a kill) in a run still training: dropped, as a resume drops it
+                text = text[: text.rfind("\n") + 1]
+            rows = list(csv.DictReader(io.StringIO(text, newline="")))
             metrics = {k: np.array([float(r[k]) for r in rows]) for k in ("env_steps", *run_io.EVAL_FIELDS)}
         except (OSError, csv.Error, KeyError, TypeError, ValueError) as e:  # ValueError: bad UTF-8 too
             raise ReportError(f"{d / 'metrics.csv'}: unreadable ({type(e).__name__}: {e})") from e
@@ -713,7 +719,7 @@ def plot_grid(
     fig.suptitle(title)
     # fixed margins: tight_layout measured every label of the 15 panels and took most of the time
     fig.subplots_adjust(left=0.07, right=0.98, bottom=1.0 / (2.9 * rows), top=1 - 0.9 / (2.9 * rows), hspace=0.35)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -752,7 +758,7 @@ def plot_final(study: Study, out: Path) -> Path:
     axes[0][0].legend(loc="lower left", fontsize=8)
     fig.suptitle("Final success over seeds (seeds in brackets): mean and IQM, 95 % expanded bootstrap intervals")
     fig.subplots_adjust(left=0.12, right=0.98, bottom=0.7 / height, top=1 - 0.75 / height, wspace=0.08)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -796,7 +802,7 @@ def plot_profiles(study: Study, out: Path) -> Path:
         axes[row][0].set_ylabel(f"fraction of seeds, {group} robots,\nwith final success > tau", fontsize=8)
     fig.suptitle("Performance profiles (rliable) of final success, 95 % bands; base's clean robots in both rows")
     fig.subplots_adjust(left=0.06, right=0.99, bottom=0.09, top=0.9, wspace=0.08, hspace=0.3)
-    fig.savefig(out, dpi=100)
+    replace_atomic(out, lambda tmp: fig.savefig(tmp, dpi=100))  # never a 0-byte figure on a full disk
     plt.close(fig)
     return out
 
@@ -1068,11 +1074,16 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
 def write_report(results: Path, reps: int = stats.REPS, figures: bool = True) -> Path:
     text = render(results, reps, figures)
     path = results / "REPORT.md"
-    path.write_text(text + "\n")
+    write_atomic(path, text + "\n")
     return path
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.report; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("sweeps.report", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
     p.add_argument(
@@ -1093,6 +1104,8 @@ def main(argv: list[str] | None = None) -> int:
         path = write_report(args.results, args.reps)
     except ReportError as e:
         p.error(str(e))
+    except OSError as e:  # a full disk: the file named, the earlier report's files intact
+        p.error(f"cannot write {e.filename or args.results} ({e.strerror or e})")
     print(f"wrote {path}")
     return 0
 

@@ -38,11 +38,20 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
-from kuka_mjx.runs.rundir import SWEEP_MARKER, foreign_files, is_empty_run_dir, lock_runs, remove_run_files
+from kuka_mjx.runs.rundir import (
+    LOCK_NAME,
+    SWEEP_MARKER,
+    foreign_files,
+    is_empty_run_dir,
+    lock_runs,
+    naming,
+    remove_run_files,
+    write_atomic,
+)
 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
 # What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
@@ -51,6 +60,8 @@ REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
+# CPUs Ray reserves per group: more cores than any one node has.
+MAX_CPUS_PER_TASK = 4096
 
 Log = Callable[[str], None]
 
@@ -202,17 +213,19 @@ def check_clearable(run: Run) -> None:
 
 
 def _clear(run: Run, log: Log) -> None:
-    """Remove what the sweep wrote in `run` (check_clearable first) and mark it as the sweep's."""
-    if run.path.exists():
-        if not is_empty_run_dir(run.path):  # a new run's directory holds only its lock file here
-            log(f"clearing incomplete run {run.name} (it restarts from scratch)")
-        remove_run_files(run.path)
+    """Remove what the sweep wrote in `run` (check_clearable first, under its lock) and mark it
+    as the sweep's. The marker goes in first and stays: a failure at any later point (a full
+    disk) leaves a directory the same command may clear again."""
     run.path.mkdir(parents=True, exist_ok=True)
     _mark(run.path)
+    if not is_empty_run_dir(run.path):  # a new run's directory holds only its lock file here
+        log(f"clearing incomplete run {run.name} (it restarts from scratch)")
+    remove_run_files(run.path, keep={SWEEP_MARKER})
 
 
 def _mark(path: Path) -> None:
-    (path / SWEEP_MARKER).write_text("created by sweeps.run: it may clear this directory if incomplete\n")
+    if not (path / SWEEP_MARKER).is_file():
+        write_atomic(path / SWEEP_MARKER, "created by sweeps.run: it may clear this directory if incomplete\n")
 
 
 class _Progress:
@@ -267,12 +280,16 @@ def run_sweep(
     if not todo:
         log("nothing to train")
         return SweepResult([r.name for r in done], [], 0, 0.0)
-    # Existing directories are locked first (a process training in one is named), then all
-    # are checked before any is cleared, and only then are the missing ones created.
+    # Existing directories are locked first (a process training in one is named, and nothing
+    # of it is touched), then all are checked before any is cleared, and only then are the
+    # missing ones created and locked; they are checked again under the lock, as another
+    # process may have created one meanwhile. The locks are held until the sweep ends.
     with lock_runs([r.path for r in todo if r.path.is_dir()]):
         for r in todo:
             check_clearable(r)
         with lock_runs([r.path for r in todo]):  # nothing else may train in them meanwhile
+            for r in todo:
+                check_clearable(r)
             for r in todo:
                 _clear(r, log)
             _train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log, workers)
@@ -310,15 +327,23 @@ def _train_groups(
 
 
 def _pack(path: Path) -> bytes:
+    """`path` as a .tar.gz, without its lock file (the scratch directory's: the results
+    directory keeps its own, held by this sweep) or a marker."""
     buf = io.BytesIO()
+    skip = {f"{path.name}/{LOCK_NAME}", f"{path.name}/{SWEEP_MARKER}"}
     with tarfile.open(fileobj=buf, mode="w:gz") as tar:
-        tar.add(path, arcname=path.name)
+        tar.add(path, arcname=path.name, filter=lambda t: None if t.name in skip else t)
     return buf.getvalue()
 
 
 def _unpack(data: bytes, parent: Path) -> None:
+    """Extract member by member, so that a failed write (a full disk) names its file."""
     with tarfile.open(fileobj=io.BytesIO(data), mode="r:gz") as tar:
-        tar.extractall(parent, filter="data")
+        for member in tar:
+            if Path(member.name).name in (LOCK_NAME, SWEEP_MARKER):  # never over the held lock
+                continue
+            with naming(parent / member.name):
+                tar.extract(member, parent, filter="data")
 
 
 def train_group_packed(configs: list[TrainConfig], names: list[str]) -> list[tuple[str, bytes]]:
@@ -366,8 +391,37 @@ def _run_processes(groups: list[list[Run]], workers: int, progress: _Progress, l
             future = pool.submit(train_group_packed, [r.config for r in group], [r.name for r in group])
             pending[future] = (i, group)
             log(f"group {i}/{len(groups)}: queued for {workers} worker process(es): {', '.join(r.name for r in group)}")
-        finished = ((*pending[f], f.result) for f in concurrent.futures.as_completed(pending))
-        _gather(finished, len(groups), "worker", progress, log)
+        try:
+            _gather(_as_completed(pending), len(groups), "worker", progress, log)
+        except BaseException:  # Ctrl-C, SIGTERM or a failed unpack: no worker may outlive the sweep
+            _stop_workers(pool)
+            raise
+
+
+def _as_completed(pending: dict[Any, tuple[int, list[Run]]]) -> Any:
+    """(index, group, result) as the workers finish; a Ctrl-C or SIGTERM to this process (only a
+    flag, STOP's) is seen within a fraction of a second, not after the running groups."""
+    waiting = set(pending)
+    while waiting:
+        done, waiting = concurrent.futures.wait(waiting, timeout=0.2, return_when=concurrent.futures.FIRST_COMPLETED)
+        for f in done:
+            yield (*pending[f], f.result)
+        stop.STOP.raise_if_requested()
+
+
+def _stop_workers(pool: concurrent.futures.ProcessPoolExecutor, grace_s: float = 10.0) -> None:
+    """Terminate the pool's worker processes (SIGTERM, then SIGKILL after `grace_s`): their groups
+    train into scratch directories that would be lost anyway, and a re-parented worker idles on."""
+    processes = list(getattr(pool, "_processes", {}).values())  # the pool exposes no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+        if p.is_alive():
+            p.kill()
+            p.join()
 
 
 def _gather(finished: Any, n_groups: int, what: str, progress: _Progress, log: Log) -> None:
@@ -386,9 +440,10 @@ def _gather(finished: Any, n_groups: int, what: str, progress: _Progress, log: L
         for name, data in packed:
             dest = group[0].path.parent
             dest.mkdir(parents=True, exist_ok=True)
-            remove_run_files(dest / name)  # what _clear left: the marker and the lock file
+            # _clear left the marker and the lock file: both stay, so a failed unpack leaves a
+            # directory this sweep still holds and the same command clears again.
+            remove_run_files(dest / name, keep={SWEEP_MARKER})
             _unpack(data, dest)
-            _mark(dest / name)
         progress.group_done(i, group)
     if failed:
         raise GroupFailed(f"{len(failed)} of {n_groups} {what}(s) failed (groups {failed}); rerun to retry them")
@@ -441,7 +496,7 @@ def compare_sequential(configs: Sequence[TrainConfig], root: Path, log: Log = pr
         "batched_env_steps_per_s": steps / batched_s,
         "sequential_env_steps_per_s": steps / sequential_s,
     }
-    (root / "speedup.json").write_text(json.dumps(result, indent=2) + "\n")
+    write_atomic(root / "speedup.json", json.dumps(result, indent=2) + "\n")
     log(
         f"batched: {batched_s:,.1f}s ({result['batched_env_steps_per_s']:,.0f} env-steps/s); "
         f"one after another: {sequential_s:,.1f}s ({result['sequential_env_steps_per_s']:,.0f} env-steps/s); "
@@ -474,28 +529,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--scenarios", default="all", help="'all' (the paper's 17) or a comma list, e.g. base,OF15")
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
-    p.add_argument("--steps", type=cli.steps, help="total environment steps per run, e.g. 4e6 (default 4e6)")
+    cli.add_config_option(p, "--steps", "total environment steps per run, e.g. 4e6 (default 4e6)")
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
         default=DEFAULT_PRESET,
         help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
     )
-    p.add_argument("--robots", type=cli.bounded(1, validate.MAX_ROBOTS), help="robots sharing the policy (default 30)")
-    p.add_argument(
-        "--max-episode-steps",
-        type=cli.bounded(1, validate.MAX_EPISODE_STEPS),
-        help="episode time limit in control steps (default 1200)",
-    )
+    cli.add_config_option(p, "--robots", "robots sharing the policy (default 30)")
+    cli.add_config_option(p, "--max-episode-steps", "episode time limit in control steps (default 1200)")
     cli.add_arm_options(p)
     cli.add_observation_option(p)
     cli.add_magnitudes_option(p)
-    p.add_argument("--eval-every", type=cli.steps, help="environment steps between evaluations (default 4e5)")
-    p.add_argument(
-        "--eval-episodes",
-        type=cli.bounded(1, validate.MAX_EPISODES),
-        help="deterministic evaluation episodes per robot (default 2)",
-    )
+    cli.add_config_option(p, "--eval-every", "environment steps between evaluations (default 4e5)")
+    cli.add_config_option(p, "--eval-episodes", "deterministic evaluation episodes per robot (default 2)")
     p.add_argument(
         "--batch",
         type=cli.bounded(1, MAX_SEEDS * len(pert.SCENARIO_NAMES)),
@@ -526,12 +573,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="train the runs batched and then one by one into DIR/batched and DIR/sequential; print the speedup",
     )
     args = p.parse_args(argv)
-    if args.steps is not None and args.steps <= 0:
-        p.error(f"--steps must be > 0, got {args.steps}")
-    for flag in ("robots", "max_episode_steps", "eval_every", "eval_episodes", "batch", "cpus_per_task"):
-        value = getattr(args, flag)
-        if value is not None and not 0 < value <= 4096:  # 4096: more cores than any one node has
-            p.error(f"--{flag.replace('_', '-')} must be in (0, 4096], got {value}")
+    # The run options' bounds are train.py's (cli.add_config_option); this one is Ray's alone.
+    if not 0 < args.cpus_per_task <= MAX_CPUS_PER_TASK:
+        p.error(f"--cpus-per-task must be in (0, {MAX_CPUS_PER_TASK}], got {args.cpus_per_task}")
     if args.address is not None and args.backend != "ray":
         p.error("--address needs --backend ray")
     if args.workers is not None and args.backend != "processes":
@@ -560,6 +604,11 @@ def base_config(args: argparse.Namespace) -> TrainConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.run; Ctrl-C or SIGTERM: a training group stops at its next evaluation, then exit 130 and one line."""
+    return stop.command("sweeps.run", lambda: _main(argv), immediate=False)
+
+
+def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     try:
         base = base_config(args)
@@ -585,6 +634,7 @@ def main(argv: list[str] | None = None) -> int:
         compare_sequential([r.config for r in runs], args.out)
         return 0
     try:
+        stop.STOP.raise_if_requested()  # a signal during the checks above: nothing was touched yet
         result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task, workers=args.workers)
     except KeyboardInterrupt:
         print("interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)

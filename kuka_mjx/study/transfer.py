@@ -26,12 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import RunError
 from kuka_mjx.runs.evaluate import evaluate_matrix, wilson
-from kuka_mjx.runs.rundir import check_writable_dir, write_atomic
+from kuka_mjx.runs.rundir import check_writable_dir, replace_atomic, write_atomic
 from kuka_mjx.study import seeds
 
 OUTPUTS = frozenset({"transfer.json", "TRANSFER.md", "transfer.png"})
@@ -197,7 +197,9 @@ def plot(state: dict[str, Any], out: Path) -> None:
     ax.set(xlabel="deployed with every robot under", ylabel="trained under")
     fig.colorbar(image, ax=ax, label="success (mean over seeds)")
     fig.tight_layout()
-    fig.savefig(out, dpi=110, bbox_inches="tight")  # the colour bar's label stays inside
+    replace_atomic(
+        out, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    )  # the colour bar's label stays inside
     plt.close(fig)
 
 
@@ -212,6 +214,11 @@ def _check_out(out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """sweeps.transfer; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("sweeps.transfer", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
     p.add_argument("--out", type=Path, required=True, help="where transfer.json, TRANSFER.md, transfer.png go")
