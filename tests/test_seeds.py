@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from kuka_mjx.study import seeds
+from kuka_mjx.study import seeds, stats
 
 
 def test_summary_brackets_the_mean_and_reports_the_worst_seed():
@@ -19,7 +19,7 @@ def test_summary_brackets_the_mean_and_reports_the_worst_seed():
 
 
 def test_identical_seeds_give_a_point_interval():
-    m = seeds.summary(np.ones(5))  # BCa is undefined without spread
+    m = seeds.summary(np.ones(5))  # no spread: the bootstrap's interval is the point
     assert m["ci_low"] == m["ci_high"] == m["mean"] == 1.0
 
 
@@ -28,8 +28,9 @@ def test_table_row_per_configuration(tmp_path):
     path = tmp_path / "e.json"
     path.write_text(json.dumps(records))
     lines = seeds.table({"cfg": path}, "all").splitlines()
-    assert len(lines) == 3 and lines[2].startswith("| cfg | 3 | 0.50 / 1.00 / 0.75 | **0.750** [")
+    assert len(lines) == 5 and lines[2].startswith("| cfg | 3 | 0.50 / 1.00 / 0.75 | **0.750** [")
     assert lines[2].endswith("| 0.50 |")
+    assert lines[4] == f"Intervals: mean over seeds, {stats.MEAN.caption()}."  # the method, named under the table
 
 
 def test_scenario_filter_and_difference_column(tmp_path, capsys):
@@ -51,7 +52,8 @@ def test_scenario_filter_and_difference_column(tmp_path, capsys):
     args = ["--group", "perturbed", "--scenario", "OV5", "--against", "plain", plain, method]
     assert seeds.main(args) == 0
     rows = capsys.readouterr().out.splitlines()
-    assert rows[0].endswith("| − plain [95 % CI] |") and "| plain | 5 | 0.40 / 0.42" in rows[2]
+    assert rows[0].endswith("| − plain [95 % interval] |") and "| plain | 5 | 0.40 / 0.42" in rows[2]
+    assert stats.DIFF.caption() in rows[-1]
     assert rows[2].endswith("| — |")
     assert "**+0.400 [" in rows[3]  # the planted effect, its interval excluding 0
     # A scenario in no file, and --against naming no NAME: one line each, exit 2.

@@ -5,12 +5,14 @@
 
 Each EVALUATIONS.json is what `python -m kuka_mjx.evaluate RUN... --json` writes (the final
 policies re-evaluated on many fresh episodes). Prints one Markdown row per NAME: every seed's
-success, the mean with a 95 % bootstrap confidence interval over seeds (scipy.stats.bootstrap,
-BCa), the interquartile mean and the minimum. With --curves, draws each NAME's success curves
+success, the mean with its interval over seeds (the study's one method for a mean over seeds,
+kuka_mjx.study.stats.MEAN: rliable's percentile bootstrap, expanded), the interquartile mean and
+the minimum. With --curves, draws each NAME's success curves
 from its runs' metrics.csv: the mean over seeds, and the band from the worst to the best seed.
 --scenario keeps the runs of one scenario (read from each run's config.json), so a study's
 evaluations.json can be one NAME; --against NAME adds each row's difference from that row, with
-the study report's two-sample bootstrap interval (bold where it excludes 0).
+the study report's two-sample bootstrap interval (stats.DIFF; bold where it excludes 0). The
+table's caption line names both methods.
 """
 
 from __future__ import annotations
@@ -19,7 +21,6 @@ import argparse
 import csv
 import json
 import sys
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -40,34 +41,45 @@ def seed_successes(evaluations: Path, group: str = "all", scenario: str | None =
     return [r["run"] for r in records], np.array([r[group]["success"] for r in records], float)
 
 
+def summaries(samples: dict[str, np.ndarray], seed: int = 0) -> dict[str, dict[str, float]]:
+    """summary() of each sample, their intervals in one rliable call per sample size (it is slow per call)."""
+    est = study_stats.estimates(samples, seed=seed)
+    out = {}
+    for name, x in samples.items():
+        e = est[name]["mean"]
+        low, high = (e.low, e.high) if np.isfinite(e.low) else (e.value, e.value)  # one seed: a point
+        out[name] = {
+            "mean": float(x.mean()),
+            "ci_low": float(low),
+            "ci_high": float(high),
+            "iqm": float(stats.trim_mean(x, 0.25)),
+            "min": float(x.min()),
+        }
+    return out
+
+
 def summary(successes: np.ndarray, seed: int = 0) -> dict[str, float]:
-    """Mean, its 95 % bootstrap interval over seeds, interquartile mean and minimum."""
-    with warnings.catch_warnings():  # all seeds equal: BCa is undefined (handled below), not news
-        warnings.simplefilter("ignore", RuntimeWarning)
-        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
-        ci = stats.bootstrap((successes,), np.mean, confidence_level=0.95, method="BCa", random_state=seed)
-    low, high = ci.confidence_interval
-    if not np.isfinite(low):  # BCa is undefined when every seed has the same value
-        low = high = float(successes.mean())
-    return {
-        "mean": float(successes.mean()),
-        "ci_low": float(low),
-        "ci_high": float(high),
-        "iqm": float(stats.trim_mean(successes, 0.25)),
-        "min": float(successes.min()),
-    }
+    """Mean, its interval over seeds (stats.MEAN), interquartile mean and minimum."""
+    return summaries({"x": np.asarray(successes, float)}, seed)["x"]
+
+
+def caption(against: bool = False) -> str:
+    text = f"Intervals: mean over seeds, {study_stats.MEAN.caption()}"
+    return text + (f"; differences, {study_stats.DIFF.caption()}." if against else ".")
 
 
 def table(named: dict[str, Path], group: str, scenario: str | None = None, against: str | None = None) -> str:
     """One Markdown row per configuration; with `against`, a column of each one minus that one."""
     successes = {name: seed_successes(path, group, scenario)[1] for name, path in named.items()}
-    extra = f" − {against} [95 % CI] |" if against else ""
+    extra = f" − {against} [95 % interval] |" if against else ""
     lines = [
-        f"| configuration | seeds | {group} success per seed (re-evaluated) | mean [95 % CI] | IQM | min |{extra}",
+        f"| configuration | seeds | {group} success per seed (re-evaluated) | mean [95 % interval] | IQM | min "
+        f"|{extra}",
         "|---|---|---|---|---|---|" + ("---|" if against else ""),
     ]
+    summed = summaries(successes)
     for name, s in successes.items():
-        m = summary(s)
+        m = summed[name]
         per_seed = " / ".join(f"{x:.2f}" for x in s)
         row = (
             f"| {name} | {len(s)} | {per_seed} | **{m['mean']:.3f}** [{m['ci_low']:.3f}, {m['ci_high']:.3f}] "
@@ -79,7 +91,7 @@ def table(named: dict[str, Path], group: str, scenario: str | None = None, again
             diff = study_stats.compare([s], [successes[against]])
             row += f" **{diff.text('+.3f')}** |" if diff.sign else f" {diff.text('+.3f')} |"
         lines.append(row)
-    return "\n".join(lines)
+    return "\n".join([*lines, "", caption(bool(against))])
 
 
 def plot_curves(named: dict[str, Path], group: str, out: Path, scenario: str | None = None) -> None:

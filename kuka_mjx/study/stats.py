@@ -20,6 +20,20 @@ fewer than MIN_SEEDS seeds no interval decides anything: at three seeds a plain 
 comparison false-alarms 10-27 % of the time, even pooled over 8 scenarios of 3 seeds each 8 %,
 and an exact permutation test cannot reach 5 % (its smallest two-sided p-value with 3 + 3 seeds
 is 0.1).
+
+One method per kind of quantity, each named with its level wherever it is printed (`Method`):
+- a mean (or IQM) over seeds: MEAN, rliable's stratified percentile bootstrap, expanded;
+- a difference of two independent sets of seeds (or any weighted contrast of scenario means,
+  e.g. a trend over robot counts): DIFF, scipy's percentile bootstrap, each scenario's seeds
+  resampled apart, expanded; its p-value is the level at which an interval of the bootstrap's
+  standard error, expanded alike, reaches the null;
+- a seed-paired difference (seed k starts from the same networks in both arms): PAIRED, the same
+  bootstrap of the per-seed differences, each pair of scenarios resampled apart;
+- a success rate over episodes, or a fraction of seeds: RATE, the Wilson score interval (its
+  p-value is the score test's, so "the interval excludes p0" and "p < 0.05" agree).
+A table's family of tests is corrected by Benjamini-Hochberg (`bh`, scipy.stats.false_discovery_control:
+false-discovery rate <= 5 %) and, the stricter reading, by Holm's step-down (`holm`: family-wise error
+<= 5 %); the report shows both beside the uncorrected verdict.
 """
 
 from __future__ import annotations
@@ -38,6 +52,27 @@ REPS = 5000  # bootstrap resamples
 TRIM = 0.25  # the IQM: the mean of the middle 50 % (rliable's aggregate_iqm is trim_mean(x, 0.25))
 
 K = TypeVar("K", bound=Hashable)
+ALPHA = 1 - CONFIDENCE
+
+
+@dataclasses.dataclass(frozen=True)
+class Method:
+    """An interval method's name and nominal level, printed with every interval it makes."""
+
+    name: str
+    level: float = CONFIDENCE
+
+    def caption(self) -> str:
+        return f"{self.level:.0%} {self.name}"
+
+
+_EXPANDED = "expanded for small samples (read at 1 - 2 Phi(-sqrt(n/(n-1)) t(0.975, n-1)): 98.3 % at 10 seeds)"
+MEAN = Method(f"rliable stratified percentile bootstrap over seeds, {_EXPANDED}")
+DIFF = Method(f"two-sample stratified percentile bootstrap (scipy.stats.bootstrap), {_EXPANDED}")
+PAIRED = Method(
+    f"seed-paired percentile bootstrap of the per-seed differences (scipy.stats.bootstrap), {_EXPANDED}"
+)
+RATE = Method("Wilson score interval (scipy.stats.binomtest)")
 
 
 def expanded_level(n: int, confidence: float = CONFIDENCE) -> float:
@@ -56,6 +91,7 @@ class Estimate:
     low: float
     high: float
     n: int
+    method: Method = MEAN
 
     @property
     def decides(self) -> bool:
@@ -195,6 +231,9 @@ class Difference:
     low: float
     high: float
     n: int
+    method: Method = DIFF
+    p: float = math.nan  # two-sided p-value of the null `null` (nan without an interval)
+    null: float = 0.0
 
     @property
     def decides(self) -> bool:
@@ -213,8 +252,60 @@ class Difference:
         return f"{self.value:{fmt}} [{self.low:{fmt}}, {self.high:{fmt}}]"
 
 
-def compare(a: Sequence[np.ndarray], b: Sequence[np.ndarray], reps: int = REPS, seed: int = 0) -> Difference:
-    """Pooled mean of A's scenarios minus B's (each scenario's mean weighted equally).
+def _bootstrap_p(boot: np.ndarray, value: float, null: float, n: int) -> float:
+    """The p-value that goes with the expanded percentile interval: the nominal alpha at which an
+    interval of half-width z * se reaches `null`, se the bootstrap distribution's std and z the
+    expanded level's normal quantile. From the standard error, not from counting resamples beyond
+    `null`, so it is not floored at ~1/reps (which no correction for many tests could use); it
+    agrees with "the 95 % interval excludes null" up to the bootstrap distribution's skew."""
+    se = float(np.std(boot))
+    if not se > 0:
+        return 0.0 if value != null else 1.0
+    q = float(2 * stats.norm.sf(abs(value - null) / se))  # the unexpanded normal interval's p
+    if n < 2:
+        return q
+    # invert 1 - level(alpha) = 2 Phi(-sqrt(n / (n - 1)) t(1 - alpha / 2, n - 1)) for alpha
+    t = -stats.norm.ppf(q / 2) / math.sqrt(n / (n - 1))
+    return float(min(1.0, 2 * stats.t.sf(t, n - 1)))
+
+
+def contrast(
+    samples: Sequence[np.ndarray], weights: Sequence[float], reps: int = REPS, seed: int = 0,
+    null: float = 0.0, paired: bool = False, n_level: int | None = None,
+) -> Difference:  # fmt: skip
+    """sum_j weights[j] * mean(samples[j]) with its interval (DIFF; PAIRED when `paired`, the
+    samples then being per-seed differences) and the p-value of `null`.
+
+    Every sample's seeds are resampled on their own (stratified); the level is the expanded one
+    of `n_level` seeds (default: the fewest of any sample). nan values are dropped.
+    """
+    xs = [np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for x in samples]
+    method = PAIRED if paired else DIFF
+    if not xs or min(len(x) for x in xs) == 0:
+        return Difference(math.nan, math.nan, math.nan, 0, method, null=null)
+    w = np.asarray(weights, float)
+    value = float(sum(wj * x.mean() for wj, x in zip(w, xs)))
+    fewest = min(len(x) for x in xs)
+    if fewest < 2:
+        return Difference(value, math.nan, math.nan, fewest, method, null=null)
+
+    def stat(*ys: np.ndarray, axis: int = -1) -> np.ndarray:
+        return sum(wj * y.mean(axis) for wj, y in zip(w, ys))
+
+    n = n_level or fewest
+    res = stats.bootstrap(
+        tuple(xs), stat, n_resamples=reps, vectorized=True, method="percentile",
+        confidence_level=expanded_level(n), random_state=np.random.default_rng(seed),
+    )  # fmt: skip
+    low, high = res.confidence_interval
+    p = _bootstrap_p(res.bootstrap_distribution, value, null, n)
+    return Difference(value, float(low), float(high), fewest, method, p, null)
+
+
+def compare(
+    a: Sequence[np.ndarray], b: Sequence[np.ndarray], reps: int = REPS, seed: int = 0, null: float = 0.0
+) -> Difference:
+    """Pooled mean of A's scenarios minus B's (each scenario's mean weighted equally), DIFF.
 
     `a` and `b` hold one array of per-seed values per scenario (nan values dropped). The
     interval resamples every scenario's seeds independently (a stratified two-sample bootstrap)
@@ -223,23 +314,57 @@ def compare(a: Sequence[np.ndarray], b: Sequence[np.ndarray], reps: int = REPS, 
     a = [np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for x in a]
     b = [np.asarray(x, float)[np.isfinite(np.asarray(x, float))] for x in b]
     if not a or not b or min(len(x) for x in (*a, *b)) == 0:
-        return Difference(math.nan, math.nan, math.nan, 0)
-    k = len(a)
-    value = float(np.mean([x.mean() for x in a]) - np.mean([x.mean() for x in b]))
-    fewest = min(len(x) for x in (*a, *b))
-    if fewest < 2:
-        return Difference(value, math.nan, math.nan, fewest)
-
-    def stat(*xs: np.ndarray, axis: int = -1) -> np.ndarray:
-        return np.mean([x.mean(axis) for x in xs[:k]], axis=0) - np.mean([x.mean(axis) for x in xs[k:]], axis=0)
-
+        return Difference(math.nan, math.nan, math.nan, 0, null=null)
+    weights = [1 / len(a)] * len(a) + [-1 / len(b)] * len(b)
     n = min(sum(len(x) for x in a), sum(len(x) for x in b))
-    res = stats.bootstrap(
-        (*a, *b), stat, n_resamples=reps, vectorized=True, method="percentile",
-        confidence_level=expanded_level(n), random_state=np.random.default_rng(seed),
-    )  # fmt: skip
-    low, high = res.confidence_interval
-    return Difference(value, float(low), float(high), fewest)
+    return contrast([*a, *b], weights, reps, seed, null, n_level=n)
+
+
+def compare_paired(
+    a: Sequence[np.ndarray], b: Sequence[np.ndarray], reps: int = REPS, seed: int = 0, null: float = 0.0
+) -> Difference:
+    """Like `compare`, but a[j][k] and b[j][k] are the same seed k (same initial networks): the
+    per-seed differences a[j] - b[j] are bootstrapped, each pair j resampled on its own (PAIRED).
+    A seed with nan in either arm is dropped from its pair."""
+    if len(a) != len(b) or any(len(x) != len(y) for x, y in zip(a, b)):
+        raise ValueError("paired samples must have the same seeds in both arms")
+    d = [np.asarray(x, float) - np.asarray(y, float) for x, y in zip(a, b)]
+    d = [x[np.isfinite(x)] for x in d]
+    n = sum(len(x) for x in d)
+    return contrast(d, [1 / len(d)] * len(d), reps, seed, null, paired=True, n_level=n or None)
+
+
+def rate_p(k: int, n: int, p0: float) -> float:
+    """Score-test p-value of k successes in n against p0: < 0.05 exactly when Wilson's 95 % interval
+    excludes p0."""
+    if n == 0:
+        return math.nan
+    z = (k / n - p0) / math.sqrt(p0 * (1 - p0) / n)
+    return float(2 * stats.norm.sf(abs(z)))
+
+
+def holm(p: Sequence[float]) -> np.ndarray:
+    """Holm's step-down adjusted p-values (nan entries stay nan and do not count in the family)."""
+    p = np.asarray(p, float)
+    out = np.full(p.shape, math.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    m = len(ok)
+    if not m:
+        return out
+    order = ok[np.argsort(p[ok], kind="stable")]
+    adj = np.maximum.accumulate((m - np.arange(m)) * p[order])
+    out[order] = np.minimum(adj, 1.0)
+    return out
+
+
+def bh(p: Sequence[float]) -> np.ndarray:
+    """Benjamini-Hochberg adjusted p-values (scipy), nan entries left out of the family."""
+    p = np.asarray(p, float)
+    out = np.full(p.shape, math.nan)
+    ok = np.isfinite(p)
+    if ok.any():
+        out[ok] = stats.false_discovery_control(p[ok], method="bh")
+    return out
 
 
 def wilson(success: float, episodes: int, confidence: float = CONFIDENCE) -> tuple[float, float]:

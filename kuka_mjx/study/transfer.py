@@ -6,9 +6,9 @@
 Rows are the training scenarios of the complete runs in RESULTS (a sweep's directory; the
 seeds of one scenario are pooled). Columns are `clean` (no robot perturbed) and each kind at
 each magnitude with EVERY robot under it, so a cell says how a team of new robots with that
-error fares under the trained policy. A cell is the success over the seeds: the mean, with a
-95 % bootstrap interval over seeds from 3 seeds on, and a Wilson interval over the pooled
-episodes below that.
+error fares under the trained policy. A cell is the success over the seeds: the mean, with the
+study's interval for a mean over seeds (stats.MEAN) from 3 seeds on, and the Wilson interval
+(stats.RATE) over the pooled episodes below that; the table's caption names both.
 
 DIR/transfer.json holds every (run, column) evaluation; rerunning the same command resumes
 from it (only missing runs are evaluated). DIR/TRANSFER.md is the table, DIR/transfer.png
@@ -30,9 +30,10 @@ from kuka_mjx import cli, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import RunError
-from kuka_mjx.runs.evaluate import evaluate_matrix, wilson
+from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import check_writable_dir, write_atomic
 from kuka_mjx.study import seeds
+from kuka_mjx.study import stats as study_stats
 
 OUTPUTS = frozenset({"transfer.json", "TRANSFER.md", "transfer.png"})
 Column = tuple[str, float | None]  # (kind or "clean", magnitude)
@@ -142,17 +143,16 @@ def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[st
         by_row[entry["training"]].append(entry["rows"])
     order = sorted(by_row, key=lambda n: (n != "base", n))
     table = {}
-    for name in order:
-        for j in range(len(cols)):
-            rows = [r[j]["all"] for r in by_row[name]]
-            s = np.array([r["success"] for r in rows])
-            if len(s) >= 3:
-                m = seeds.summary(s)
-                low, high = m["ci_low"], m["ci_high"]
-            else:  # too few seeds for a bootstrap: the pooled episodes' binomial interval
-                n = sum(r["episodes"] for r in rows)
-                low, high = wilson(float(np.mean(s)), n)
-            table[(name, j)] = {"mean": float(s.mean()), "low": low, "high": high, "seeds": len(s)}
+    samples = {(name, j): [r[j]["all"] for r in by_row[name]] for name in order for j in range(len(cols))}
+    bootstrapped = seeds.summaries({k: np.array([r["success"] for r in v]) for k, v in samples.items() if len(v) >= 3})
+    for key, rows in samples.items():
+        s = np.array([r["success"] for r in rows])
+        if key in bootstrapped:
+            low, high = bootstrapped[key]["ci_low"], bootstrapped[key]["ci_high"]
+        else:  # too few seeds for a bootstrap: the pooled episodes' binomial interval
+            n = sum(r["episodes"] for r in rows)
+            low, high = study_stats.wilson(float(np.mean(s)), n)
+        table[key] = {"mean": float(s.mean()), "low": low, "high": high, "seeds": len(s)}
     return order, cols, table
 
 
@@ -163,8 +163,8 @@ def to_markdown(state: dict[str, Any]) -> str:
         "robot under an error (columns)",
         "",
         f"{state['episodes']} episodes per robot and column, evaluation seed {state['seed']}. Cell: mean "
-        "success over seeds [95 % interval: bootstrap over seeds from 3 seeds, else Wilson over the "
-        "pooled episodes] (seeds).",
+        f"success over seeds [interval: from 3 seeds, {study_stats.MEAN.caption()}; below that, "
+        f"{study_stats.RATE.caption()} over the pooled episodes] (seeds).",
         "",
         "| trained under | " + " | ".join(label(c) for c in cols) + " |",
         "|---" * (len(cols) + 1) + "|",
