@@ -17,7 +17,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import report, stats
+from kuka_mjx.study import claims, report, stats
 
 EVALS = 10
 REPS = 500  # bootstrap resamples in the report tests (the report's default is stats.REPS)
@@ -62,15 +62,23 @@ def curve(final: float, wobble: float = 0.0, start: float = 0.1) -> np.ndarray:
 
 
 # Each scenario's planted final level (mean over seeds), its spread over seeds, and its wobble
-# (instability) over the last evaluations: every claim of the paper true, with large effects.
+# (instability) over the last evaluations: every claim of the paper true, with large effects
+# (half the robots perturbed the worst case of each kind, success falling with the count; a
+# wobble lifts the last evaluation, the final, by itself).
 PAPER_LIKE = {
     "base": (0.96, 0.02, 0.0),
-    **{f"IF{n}": (0.96, 0.02, 0.0) for n in (5, 15, 25)},
-    "IV5": (0.96, 0.02, 0.0),
-    "IV15": (0.93, 0.02, 0.08),
-    "IV25": (0.93, 0.02, 0.08),
-    **{f"OF{n}": (0.88, 0.02, 0.0) for n in (5, 15, 25)},
-    **{f"OV{n}": (0.70, 0.05, 0.08) for n in (5, 15, 25)},
+    "IF5": (0.97, 0.02, 0.0),
+    "IF15": (0.88, 0.02, 0.0),
+    "IF25": (0.92, 0.02, 0.0),
+    "IV5": (0.97, 0.02, 0.0),
+    "IV15": (0.80, 0.02, 0.08),
+    "IV25": (0.84, 0.02, 0.08),
+    "OF5": (0.92, 0.02, 0.0),
+    "OF15": (0.84, 0.02, 0.0),
+    "OF25": (0.88, 0.02, 0.0),
+    "OV5": (0.66, 0.03, 0.08),
+    "OV15": (0.56, 0.03, 0.08),
+    "OV25": (0.61, 0.03, 0.08),
     "IF15-large": (0.95, 0.02, 0.0),
     "OF15-large": (0.50, 0.05, 0.0),
     "IF25-multi": (0.55, 0.05, 0.0),
@@ -178,22 +186,25 @@ def test_expanded_level():
 
 
 def test_claims_reproduced_on_paper_like_results(paper_like):
-    assert verdicts(paper_like) == {f"C{i}": report.REPRODUCED for i in range(1, 12)}
+    assert verdicts(paper_like) == {f"C{i}": report.REPRODUCED for i in range(1, 14)}
 
 
 def test_planted_null_is_not_detected(tmp_path):
     # every scenario learns alike: same distribution of finals, same stability
     write_study(tmp_path, {s: (0.95, 0.02, 0.0) for s in PAPER_LIKE}, rng_seed=3)
-    claims = {c.id: c for c in report.evaluate_claims(study(tmp_path))}
-    v = {k: c.verdict for k, c in claims.items()}
+    found = {c.id: c for c in report.evaluate_claims(study(tmp_path))}
+    v = {k: c.verdict for k, c in found.items()}
     assert v["C1"] == v["C2"] == v["C4"] == report.REPRODUCED  # they all converge
     assert v["C5"] == report.PARTLY  # IF15-large converges, but so does OF15-large
     assert v["C6"] == report.NOT_REPRODUCED  # the multi scenarios converge
-    for claim in ("C7", "C10"):  # "hurts more": no difference detected, in every part
-        assert {p.outcome for p in claims[claim].parts} == {report.UNDECIDED}, claim
-    assert all(report.NO_DIFFERENCE + " (10 vs 10 seeds)" in p.evidence for p in claims["C7"].parts[1:])
-    assert report.NO_DIFFERENCE + " (80 vs 80 seeds)" in claims["C7"].parts[0].evidence  # the pooled part
+    for claim in ("C7", "C10"):  # "hurts more": no difference detected, in every part (after correction)
+        assert {p.corrected for p in found[claim].parts} == {report.UNDECIDED}, claim
+    for p in found["C7"].parts[1:]:  # no difference detected; or a 5 % false alarm that the correction undoes
+        assert report.NO_DIFFERENCE + " (10 vs 10 seeds)" in p.evidence or p.outcome != p.corrected, p.evidence
+    assert report.NO_DIFFERENCE + " (80 vs 80 seeds)" in found["C7"].parts[0].evidence  # the pooled part
     assert v["C3"] in (report.UNDECIDED, report.NOT_REPRODUCED) and v["C8"] != report.REPRODUCED
+    for claim in ("C12", "C13"):  # no count is worse than another, no trend
+        assert {p.corrected for p in found[claim].parts} == {report.UNDECIDED}, claim
 
 
 def test_three_seeds_decide_nothing(tmp_path):
@@ -205,10 +216,10 @@ def test_three_seeds_decide_nothing(tmp_path):
 def test_a_perturbation_that_fails_where_base_fails_too_is_not_blamed(tmp_path):
     write_study(tmp_path, {"base": (0.5, 0.05, 0.0), "IF5": (0.5, 0.05, 0.0), "IF25-multi": (0.5, 0.05, 0.0)})
     s = study(tmp_path)
-    assert report._converges(s, "base").outcome == report.CONTRADICTED
-    part = report._converges(s, "IF5")
+    assert claims.part(s, "converges", "base").outcome == report.CONTRADICTED
+    part = claims.part(s, "converges", "IF5")
     assert part.outcome == report.UNDECIDED and "neither does base" in part.evidence
-    assert report._converges(s, "IF25-multi", negate=True).outcome == report.UNDECIDED
+    assert claims.part(s, "not_converges", "IF25-multi").outcome == report.UNDECIDED
     assert verdicts(tmp_path)["C1"] == report.NOT_REPRODUCED
 
 
@@ -217,7 +228,8 @@ def test_missing_scenarios_and_curves_are_not_tested(tmp_path):
     v = verdicts(tmp_path)
     assert v["C5"] == report.REPRODUCED
     assert v["C7"] == report.PARTLY  # its pooled part and one pair hold; seven pairs were not run
-    assert all(v[c] == report.NOT_TESTED for c in ("C1", "C2", "C3", "C4", "C6", "C8", "C9", "C10", "C11"))
+    not_run = ("C1", "C2", "C3", "C4", "C6", "C8", "C9", "C10", "C11", "C12", "C13")
+    assert all(v[c] == report.NOT_TESTED for c in not_run)
 
 
 def test_summary_numbers_on_a_known_curve(tmp_path):
@@ -236,10 +248,10 @@ def test_summary_numbers_on_a_known_curve(tmp_path):
 
 def test_report_renders_rule_claims_and_tables(paper_like):
     text = report.render(paper_like, REPS, figures=False)
-    order = ["Fixed before the numbers", "| C1 |", "| C11 |", "### Final success", "### Against base",
-             "### Learning curves", "## Every run", "## Figures"]  # fmt: skip
+    order = ["Fixed before the numbers", "| C1 |", "| C13 |", "### Sensitivity", "### Final success",
+             "### Against base", "### Learning curves", "## Every run", "## Figures"]  # fmt: skip
     assert [text.index(x) for x in order] == sorted(text.index(x) for x in order)
-    assert "Summary: 11 reproduced, 0 partly, 0 not reproduced, 0 undecided, 0 not tested." in text
+    assert "Summary (BH): 13 reproduced, 0 partly, 0 not reproduced, 0 undecided, 0 not tested." in text
     assert "Magnitude set: **paper**" in text and "Final success from: training, every scenario" in text
     assert "Seeds per scenario: 10 (0, 1, 2, 3, 4, 5, 6, 7, 8, 9)" in text
     assert "| OF15-large | 10 | training |" in text and "| OF15-large | -0.49" in text  # vs base

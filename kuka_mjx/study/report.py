@@ -1,6 +1,6 @@
 """Turn a sweep's results into REPORT.md: intervals over seeds, comparisons, the paper's claims, figures.
 
-    python -m sweeps.report RESULTS_DIR [--reps N]
+    python -m sweeps.report RESULTS_DIR [--reps N] [--claims FILE]
 
 Reads every complete run directory under RESULTS_DIR (config.json, metrics.csv, and final.json
 or metrics that reach the run's step budget)
@@ -18,8 +18,12 @@ bootstrap band; final_success.png (each scenario's mean and IQM with intervals, 
 profiles.png (rliable performance profiles of final success, clean and perturbed apart).
 
 Every claim of the paper's Sec. V and conclusion is split into parts, each decided by a rule
-written into the report before any number (VERDICT_RULE) with its uncertainty inside it:
-a part holds, is contradicted, or is undecided at this sample size. Statistics: study/stats.py.
+written into the report before any number (verdict_rule(), generated from the claims' entries
+in study/claims.py) with its uncertainty inside it: a part holds, is contradicted, or is
+undecided at this sample size; verdicts are shown after Benjamini-Hochberg and Holm correction
+over the claims table and uncorrected, and at the convergence levels 0.7 / 0.8 / 0.9.
+`--claims FILE` adds a user's claims (a JSON list of entries, see study/claims.py);
+`claims.register` does the same from Python. Statistics: study/stats.py.
 """
 
 from __future__ import annotations
@@ -39,84 +43,99 @@ from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import stats
+from kuka_mjx.study import claims, stats
+from kuka_mjx.study.claims import (  # the verdict rule's constants and words live with the claims
+    CONTRADICTED,
+    HOLDS,
+    LAST_FRACTION,
+    NO_DIFFERENCE,
+    NOT_REPRODUCED,
+    NOT_TESTED,
+    PARTLY,
+    PLATEAU_RISE,
+    REPRODUCED,
+    SENSITIVITY,
+    SUCCESS_MIN,
+    UNDECIDED,
+)  # fmt: skip
+
+CONVERGE_FRACTION, STABILITY_MARGIN = claims.CONVERGE_FRACTION, claims.STABILITY_MARGIN  # for callers of report
 
 GROUPS = ("all", "clean", "perturbed")
 
 # -- the verdict rule: constants, then the words that go into the report --------------------
 
-SUCCESS_MIN = 0.8  # a seed converges: its final success (all robots) >= this
-CONVERGE_FRACTION = 0.5  # "S converges": the Wilson interval of its converging seeds' fraction lies above this
-LAST_FRACTION = 0.2  # instability: the last ceil(0.2 n) evaluations (at least 2); start: the first as many
-STABILITY_MARGIN = 0.02  # "A is not less stable than B": A's instability exceeds B's by less than this
-REPRODUCED, PARTLY, NOT_REPRODUCED, UNDECIDED, NOT_TESTED = (
-    "reproduced", "partly", "not reproduced", "undecided", "not tested",
-)  # fmt: skip
-HOLDS, CONTRADICTED = "holds", "contradicted"  # a part's outcome; or UNDECIDED / NOT_TESTED
-NO_DIFFERENCE = "no difference detected at this sample size"
-
-VERDICT_RULE = f"""\
-Fixed before the numbers below and applied by `kuka_mjx/study/report.py`; the statistics are
-`kuka_mjx/study/stats.py`'s.
+_RULE_HEAD = f"""\
+Fixed before the numbers below and applied by `kuka_mjx/study/claims.py` (each claim a declarative
+entry: its parts, each one rule on named scenarios); the statistics are `kuka_mjx/study/stats.py`'s.
 
 **Measurements, one value per seed.**
-- *Final success*: the fraction of successful episodes of the final policy over all robots
-  (`all`; the tables also give `clean` and `perturbed`). Read from the re-evaluation in
-  `evaluations.json` when every seed of the scenario has one at its final step (600 episodes at
-  `--episodes 20`), else from the run's last training evaluation (`eval_episodes` per robot);
-  the *source* column says which.
-- *A seed converges* when its final success is >= {SUCCESS_MIN}.
-- *Instability*: the std of `all_success` over the last {LAST_FRACTION:.0%} of the training evaluations
-  (the last ceil({LAST_FRACTION} n), at least 2). It includes the training evaluations' binomial noise.
-- *Start*: the mean `all_success` over the first {LAST_FRACTION:.0%} of the evaluations (as many as
-  above). A seed *starts at a disadvantage* when it is in the lower half of its scenario's seeds
-  by start (the n // 2 lowest; ties by seed number).
+- *Final success*: the fraction of successful episodes of the final policy, over all robots (`all`)
+  or one group (`clean`, `perturbed`). Read from the re-evaluation in `evaluations.json` when every
+  seed of the scenario has one at its final step (600 episodes at `--episodes 20`), else from the
+  run's last training evaluation; the *source* column says which.
+- *A seed converges* when its final success is >= the level ({SUCCESS_MIN}; every verdict is also
+  shown at {' / '.join(map(str, SENSITIVITY))}) **and** its training curve (all robots: a group's 10-50
+  episodes per evaluation are too few to date a plateau) has plateaued: the mean of the last
+  {LAST_FRACTION:.0%} of the training evaluations exceeds the mean of the {LAST_FRACTION:.0%} before by less than
+  {PLATEAU_RISE} (about twice the standard error of that difference under the binomial noise of 60-episode
+  evaluations at success 0.8). Without curves the level alone decides.
+- *Instability*: over the last {LAST_FRACTION:.0%} of the training evaluations (the last ceil({LAST_FRACTION} n), at
+  least 2), the std of the group's success **above its noise floor**: the signed root of var(x) - mean(x (1 - x)
+  / (m - 1)), the sample variance less the binomial variance of an evaluation of m episodes (m = 60 for
+  `all` at 2 episodes x 30 robots). The raw std and the floor are in the learning-curve table. The training
+  runs anneal the learning rate towards 0 over their last updates, which suppresses late instability by
+  construction, and m = 60 episodes leave a floor of ~0.05 at success 0.8: a stability claim would need
+  unannealed runs (`--preset unannealed`) evaluated on several hundred episodes over the late window. These
+  data are not that; the stability parts are tested on what there is and say so.
+- *Initial condition*: a seed's first training evaluation (after the first eval_every steps: the recorded
+  state nearest the initial policy; no evaluation at step 0 is recorded). A seed *starts at a
+  disadvantage* when it is in the lower half of its scenario's seeds by it.
 
-**Intervals.** 95 % percentile bootstrap intervals over seeds, *expanded* for small samples
-(read at the level 1 - 2 Phi(-sqrt(n / (n - 1)) t(0.975, n - 1)) of the bootstrap distribution,
-98.3 % at 10 seeds): the plain percentile interval false-alarmed on 8-11 % of null comparisons
-at 10 seeds instead of 5 %. A scenario's mean and IQM by rliable (stratified bootstrap, each
-scenario's seeds resampled on their own); a difference *A - B* of means by `scipy.stats.bootstrap`,
-A's and B's seeds resampled independently (stratified by scenario when A or B pools several,
-each scenario weighing equally). Not paired by seed: seed k starts from the same networks in
-every scenario, but a perturbation changes every trajectory from the first step on. **No rule
-decides with fewer than {stats.MIN_SEEDS} seeds in a scenario it reads** (at 3 seeds no bootstrap
-or permutation test can hold 5 %; pooling 8 scenarios of 3 seeds, the comparison false-alarmed on
-8 % of null sets): such a part is *{UNDECIDED}*. Each part is tested at 95 %
-on its own; nothing corrects for the number of parts.
+**Intervals, one method per kind of quantity** (each table names its own):
+- a mean over seeds: {stats.MEAN.caption()};
+- a difference of means: {stats.PAIRED.caption()}, where both arms hold the same seeds (seed k starts from
+  the same networks in every scenario), else {stats.DIFF.caption()};
+  pooled comparisons weigh each scenario equally and resample each pair of scenarios apart; a trend is
+  the same bootstrap of a contrast of the scenario means;
+- a success rate over episodes, or a fraction of seeds: {stats.RATE.caption()}.
+The p-value of a bootstrap interval is the nominal level at which it reaches the null (p < 0.05 exactly
+when the 95 % interval excludes it); a Wilson interval's is the score test's.
+**No rule decides with fewer than {stats.MIN_SEEDS} seeds in a scenario it reads** (at 3 seeds no bootstrap or
+permutation test can hold 5 %): such a part is *{UNDECIDED}*.
 
-**Parts.** Each part *{HOLDS}*, is *{CONTRADICTED}*, is *{UNDECIDED}* (the interval does not
-decide, or too few seeds) or is *{NOT_TESTED}* (a scenario, or the learning curves, missing).
-- **"S converges"** holds when the 95 % Wilson interval of the fraction of S's seeds that
-  converge lies above {CONVERGE_FRACTION} (most seeds converge: at 10 seeds, 9 or 10 of them; at 5, all 5);
-  it is contradicted when the interval lies below {CONVERGE_FRACTION} (at 10 seeds: 0 or 1 converge) **and
-  `base` converges** (when `base` was run): if `base` does not converge by the same rule, a failure
-  is the learner's, not the perturbation's, and the part is undecided. Seeds are counted, not
-  averaged: a mean's bootstrap interval over 10 skewed seeds (most near 1, a few far lower) lay
-  wholly above the true mean on 8.5 % of synthetic sets instead of 2.5 %, while the count's
-  chance to say "converges" when only half the seeds do is 1.1 % at 10 seeds (3.1 % at 5).
-- **"S does not converge"** holds when that interval lies below {CONVERGE_FRACTION} and `base` converges
-  (when run); contradicted when it lies above {CONVERGE_FRACTION}; undecided otherwise.
-- **"A hurts more than B"** (final success; relative to `base` the same test, since base cancels
-  out of (A - base) - (B - base)): holds when the interval of A - B lies below 0, contradicted
-  when it lies above 0, otherwise *{NO_DIFFERENCE} (n seeds)*.
-- **"A is less stable than B"**: the interval of A's mean instability minus B's lies above 0
-  (contradicted: below 0). **"A is not less stable than B"**: holds when that interval lies
-  below +{STABILITY_MARGIN}, contradicted when it lies above 0.
-- **"A converges less often than B"**: the interval of the difference of the fractions of
-  seeds that converge lies below 0 (contradicted: above 0).
+**Multiplicity.** The claims table's tested parts are one family. The *verdict* uses outcomes corrected by
+Benjamini-Hochberg (false-discovery rate <= 5 % over the family: a part stays decided when its adjusted
+p-value is < 0.05); beside it the verdict under Holm's step-down method (family-wise error <= 5 %, the
+stricter reading) and the *uncorrected* one (each part at 5 % on its own). With ~45 parts Holm asks the
+smallest p-value to be below 0.05 / 45 = 0.0011, which a count of 10 seeds cannot reach (10 of 10
+converging: score-test p 0.0016): under Holm a 10-seed study decides no convergence part. The
+against-base table is a second family, corrected the same two ways.
 
-**Claims.** *{REPRODUCED}*: every part holds. *{PARTLY}*: some hold, or all tested parts hold
-but some were not tested. *{NOT_REPRODUCED}*: none holds and at least one is contradicted.
-*{UNDECIDED}*: none holds and none is contradicted. *{NOT_TESTED}*: no part could be tested.
+**Parts.** Each part *{HOLDS}*, is *{CONTRADICTED}*, is *{UNDECIDED}* (the interval does not decide, too
+few seeds, or decided only before correction) or is *{NOT_TESTED}* (a scenario, or the learning curves,
+missing). The rules the claims below use:
 """
+
+_RULE_TAIL = f"""
+**Claims.** *{REPRODUCED}*: every part holds. *{PARTLY}*: some hold, or all tested parts hold but some
+were not tested. *{NOT_REPRODUCED}*: none holds and at least one is contradicted. *{UNDECIDED}*: none holds
+and none is contradicted. *{NOT_TESTED}*: no part could be tested.
+"""
+
+
+def verdict_rule(entries: Sequence[claims.Claim] | None = None) -> str:
+    """The verdict rule's text, its part rules generated from the claims' entries."""
+    entries = claims.registered() if entries is None else entries
+    return _RULE_HEAD + claims.rule_text(entries) + "\n" + _RULE_TAIL
+
+
+VERDICT_RULE = verdict_rule(claims.CLAIMS)
 
 FIG2_ROWS = ("IF", "IV", "OF", "OV")
 FIG2_COUNTS = (5, 15, 25)
 FIG2 = ("base",) + tuple(f"{k}{n}" for k in FIG2_ROWS for n in FIG2_COUNTS)
 FIG3 = ("IF15-large", "OF15-large", "OF25-multi", "IF25-multi")  # the paper's panel order (a)-(d)
-VARIABLE = tuple(f"{k}{n}" for k in ("IV", "OV") for n in FIG2_COUNTS)
-FIXED = tuple(f"{k}{n}" for k in ("IF", "OF") for n in FIG2_COUNTS)
 
 
 # -- loading --------------------------------------------------------------------------------
@@ -388,267 +407,16 @@ class Study:
         return stats.compare(a, b, reps=self.reps)
 
 
-@dataclasses.dataclass
-class Part:
-    """One checkable piece of a claim."""
-
-    outcome: str  # HOLDS, CONTRADICTED, UNDECIDED or NOT_TESTED
-    evidence: str
+Part, ClaimResult = claims.Part, claims.ClaimResult
 
 
-@dataclasses.dataclass
-class ClaimResult:
-    id: str
-    statement: str
-    parts: list[Part]
-
-    @property
-    def verdict(self) -> str:
-        outcomes = [p.outcome for p in self.parts]
-        tested = [o for o in outcomes if o != NOT_TESTED]
-        if not tested:
-            return NOT_TESTED
-        if all(o == HOLDS for o in tested):
-            return REPRODUCED if len(tested) == len(outcomes) else PARTLY
-        if HOLDS in tested:
-            return PARTLY
-        return NOT_REPRODUCED if CONTRADICTED in tested else UNDECIDED
-
-
-def _missing(study: Study, names: Sequence[str], curves: bool = False) -> Part | None:
-    gone = [x for x in names if x not in study.sums]
-    if gone:
-        return Part(NOT_TESTED, f"{', '.join(names)}: {', '.join(gone)} not run")
-    if curves:
-        flat = [x for x in names if not study.sums[x].has_curves]
-        if flat:
-            return Part(NOT_TESTED, f"{', '.join(names)}: no learning curves for {', '.join(flat)}")
-    return None
-
-
-def _conv_text(converged: np.ndarray, mean: stats.Estimate, label: str) -> str:
-    k, n = int(converged.sum()), len(converged)
-    lo, hi = stats.wilson(k / n, n) if n else (math.nan, math.nan)
-    return f"{label}: {k}/{n} seeds converge (Wilson [{lo:.2f}, {hi:.2f}]); mean final success {mean.text()}"
-
-
-def _too_few(e_or_d: stats.Estimate | stats.Difference) -> str:
-    return f"undecided: {e_or_d.n} seeds < {stats.MIN_SEEDS}"
-
-
-def _base_outcome(study: Study) -> str | None:
-    """converges(base)'s outcome, or None when base was not run."""
-    if "base" not in study.sums:
-        return None
-    return _converges(study, "base").outcome
-
-
-def _converges(
-    study: Study, name: str, negate: bool = False, subset: np.ndarray | None = None, label: str | None = None
-) -> Part:
-    """ "S converges" (negate: "S does not converge"): the Wilson interval of the fraction of S's
-    seeds that converge, above (below) CONVERGE_FRACTION; a failure counts only if base converges."""
-    if (miss := _missing(study, [name], curves=subset is not None)) is not None:
-        return miss
-    s = study.sums[name]
-    label = label or name
-    if subset is None:
-        mean, converged = study.final(name), s.converged
-    else:
-        x = s.success()[subset]
-        mean, converged = stats.estimates({0: x}, reps=study.reps)[0]["mean"], x >= SUCCESS_MIN
-    n = len(converged)
-    text = _conv_text(converged, mean, label)
-    if n < stats.MIN_SEEDS:
-        return Part(UNDECIDED, f"{text} -> undecided: {n} seeds < {stats.MIN_SEEDS}")
-    lo, hi = stats.wilson(converged.mean(), n)
-    base = None if name == "base" else _base_outcome(study)
-    if lo > CONVERGE_FRACTION:
-        return Part(CONTRADICTED if negate else HOLDS, f"{text} -> converges")
-    if hi < CONVERGE_FRACTION and (base is None or base == HOLDS):
-        return Part(HOLDS if negate else CONTRADICTED, f"{text} -> does not converge")
-    if hi < CONVERGE_FRACTION:
-        return Part(UNDECIDED, f"{text} -> does not converge, but neither does base (base: {base})")
-    return Part(UNDECIDED, f"{text} -> undecided: the interval contains {CONVERGE_FRACTION}")
-
-
-def _diff_words(d: stats.Difference, na: int, nb: int, more: str, less: str) -> tuple[str, str]:
-    """(outcome for a claim that expects `less`, words)."""
-    if not d.decides:
-        return UNDECIDED, _too_few(d)
-    if d.sign < 0:
-        return HOLDS, less
-    if d.sign > 0:
-        return CONTRADICTED, more
-    return UNDECIDED, f"{NO_DIFFERENCE} ({na} vs {nb} seeds)"
-
-
-def _vs_base(study: Study, names: Sequence[str]) -> str:
-    if "base" not in study.sums:
-        return ""
-    b = study.sums["base"].success()
-    parts = [f"{x} - base {study.compare([study.sums[x].success()], [b]).text()}" for x in names if x != "base"]
-    return f" ({'; '.join(parts)})" if parts else ""
-
-
-def _hurts_more(study: Study, a: str, b: str) -> Part:
-    """ "A hurts more than B": the CI of mean final success A - B below 0."""
-    if (miss := _missing(study, [a, b])) is not None:
-        return miss
-    sa, sb = study.sums[a], study.sums[b]
-    d = study.compare([sa.success()], [sb.success()])
-    outcome, words = _diff_words(d, sa.n, sb.n, f"{b} hurts more", f"{a} hurts more")
-    return Part(outcome, f"{a} - {b}: final success {d.text()}{_vs_base(study, [a, b])} -> {words}")
-
-
-def _pooled_hurts_more(study: Study, pairs: Sequence[tuple[str, str]], label: str) -> Part:
-    pairs = [(a, b) for a, b in pairs if a in study.sums and b in study.sums]
-    if not pairs:
-        return Part(NOT_TESTED, f"{label}: no pair run")
-    d = study.compare([study.sums[a].success() for a, _ in pairs], [study.sums[b].success() for _, b in pairs])
-    na, nb = (sum(study.sums[p[i]].n for p in pairs) for i in (0, 1))
-    outcome, words = _diff_words(d, na, nb, "sensing hurts more", "actuation hurts more")
-    names = ", ".join(f"{a}/{b}" for a, b in pairs)
-    return Part(outcome, f"{label} ({len(pairs)} pairs: {names}): pooled final success {d.text()} -> {words}")
-
-
-def _less_stable(study: Study, a: str, b: str) -> Part:
-    """ "A is less stable than B": the CI of A's mean instability - B's above 0."""
-    if (miss := _missing(study, [a, b], curves=True)) is not None:
-        return miss
-    sa, sb = study.sums[a], study.sums[b]
-    d = study.compare([sa.instability], [sb.instability])
-    outcome, words = _diff_words(d, sa.n, sb.n, f"{a} less stable", f"{a} more stable")
-    outcome = {HOLDS: CONTRADICTED, CONTRADICTED: HOLDS}.get(outcome, outcome)
-    return Part(outcome, f"{a} - {b}: instability {d.text()} -> {words}")
-
-
-def _not_less_stable(study: Study, a: str, b: str) -> Part:
-    """ "A is not less stable than B": the CI of the instability difference below +STABILITY_MARGIN."""
-    if (miss := _missing(study, [a, b], curves=True)) is not None:
-        return miss
-    d = study.compare([study.sums[a].instability], [study.sums[b].instability])
-    text = f"{a} - {b}: instability {d.text()}"
-    if not d.decides:
-        return Part(UNDECIDED, f"{text} -> {_too_few(d)}")
-    if d.low > 0:
-        return Part(CONTRADICTED, f"{text} -> {a} less stable")
-    if d.high < STABILITY_MARGIN:
-        return Part(HOLDS, f"{text} -> not less stable (below the +{STABILITY_MARGIN} margin)")
-    return Part(UNDECIDED, f"{text} -> undecided: cannot exclude an increase of {STABILITY_MARGIN}")
-
-
-def _pooled(study: Study, a: Sequence[str], b: Sequence[str], what: str, label: str) -> Part:
-    """Pooled A vs B on instability ("less stable": A above) or convergence ("converges less": A below)."""
-    pairs = [(x, y) for x, y in zip(a, b) if x in study.sums and y in study.sums]
-    curves = what == "instability"
-    if curves:
-        pairs = [(x, y) for x, y in pairs if study.sums[x].has_curves and study.sums[y].has_curves]
-    if not pairs:
-        return Part(NOT_TESTED, f"{label}: no pair run{' with learning curves' if curves else ''}")
-
-    def values(s: Summary) -> np.ndarray:
-        return s.instability if curves else s.converged.astype(float)
-
-    d = study.compare([values(study.sums[x]) for x, _ in pairs], [values(study.sums[y]) for _, y in pairs])
-    na, nb = (sum(study.sums[p[i]].n for p in pairs) for i in (0, 1))
-    if curves:
-        outcome, words = _diff_words(d, na, nb, "variable less stable", "variable more stable")
-        outcome = {HOLDS: CONTRADICTED, CONTRADICTED: HOLDS}.get(outcome, outcome)
-        quantity = "pooled instability"
-    else:
-        outcome, words = _diff_words(d, na, nb, "variable converge more often", "variable converge less often")
-        quantity = f"pooled fraction of seeds converging (final success >= {SUCCESS_MIN})"
-    return Part(outcome, f"{label} ({len(pairs)} pairs): {quantity} {d.text()} -> {words}")
-
-
-def _converges_from_a_bad_start(study: Study, name: str) -> Part:
-    """The converges rule on the lower half of `name`'s seeds by start."""
-    if (miss := _missing(study, [name], curves=True)) is not None:
-        return miss
-    s = study.sums[name]
-    order = sorted(range(s.n), key=lambda i: (s.start[i], s.seeds[i]))
-    worst = np.array(sorted(order[: s.n // 2]), int)
-    starts = ", ".join(f"s{s.seeds[i]} {s.start[i]:.2f}" for i in worst)
-    return _converges(study, name, subset=worst, label=f"{name}'s {len(worst)} seeds that start worst ({starts})")
-
-
-ACTUATION_VS_SENSING = [("O" + i[1:], i) for i in [f"I{k}{n}" for k in "FV" for n in FIG2_COUNTS]] + [
-    ("OF15-large", "IF15-large"),
-    ("OF25-multi", "IF25-multi"),
-]
-
-CLAIMS: tuple[tuple[str, str, Callable[[Study], list[Part]]], ...] = (
-    ("C1", "Without perturbations (base) the shared policy converges.", lambda s: [_converges(s, "base")]),
-    (
-        "C2",
-        "With fixed sensing errors (IF5, IF15, IF25) the network always converges.",
-        lambda s: [_converges(s, n) for n in ("IF5", "IF15", "IF25")],
-    ),
-    (
-        "C3",
-        "Variable sensing errors on 15 or 25 robots converge less stably (IV15/IV25 vs IF15/IF25 and vs base).",
-        lambda s: [_less_stable(s, f"IV{n}", b) for n in (15, 25) for b in (f"IF{n}", "base")],
-    ),
-    (
-        "C4",
-        "Small fixed actuation errors converge: OF5 and OF25, and OF15 at the small (0.005 m) magnitude.",
-        lambda s: [_converges(s, n) for n in ("OF5", "OF25", "OF15")],
-    ),
-    (
-        "C5",
-        "With large (0.015) fixed errors on half the robots, sensing (IF15-large) converges, actuation (OF15-large) "
-        "does not.",
-        lambda s: [_converges(s, "IF15-large"), _converges(s, "OF15-large", negate=True)],
-    ),
-    (
-        "C6",
-        "With a different error on each of 25 robots (IF25-multi, OF25-multi) the system does not converge.",
-        lambda s: [_converges(s, n, negate=True) for n in ("IF25-multi", "OF25-multi")],
-    ),
-    (
-        "C7",
-        "Actuation errors hurt more than sensing errors (all O* pooled vs the I* with the same count and "
-        "magnitude, then each pair).",
-        lambda s: (
-            [_pooled_hurts_more(s, ACTUATION_VS_SENSING, "O* vs I*")]
-            + [_hurts_more(s, a, b) for a, b in ACTUATION_VS_SENSING]
-        ),
-    ),
-    (
-        "C8",
-        "Variable perturbations (IV, OV) induce less stable convergence than fixed ones (IF, OF) and have the most "
-        "effect on the ability to converge (Sec. V; conclusion).",
-        lambda s: [
-            _pooled(s, VARIABLE, FIXED, "instability", "IV/OV vs IF/OF"),
-            _pooled(s, VARIABLE, FIXED, "convergence", "IV/OV vs IF/OF"),
-        ],
-    ),
-    (
-        "C9",
-        "With variable sensing errors the network still converges (IV5, IV15, IV25); only large fractions "
-        "(IV15: 50 %, IV25: 83 %) are more unstable, so IV5 is not less stable than base.",
-        lambda s: [_converges(s, n) for n in ("IV5", "IV15", "IV25")] + [_not_less_stable(s, "IV5", "base")],
-    ),
-    (
-        "C10",
-        "As the two subsets' behaviour diverges the performance drops: OF15-large (0.015 m) below OF15 (0.005 m), "
-        "same direction.",
-        lambda s: [_hurts_more(s, "OF15-large", "OF15")],
-    ),
-    (
-        "C11",
-        "OF15 (a small fixed actuation error on half the robots) converges even when the initial conditions are "
-        "disadvantageous: its seeds that start worst converge.",
-        lambda s: [_converges_from_a_bad_start(s, "OF15")],
-    ),
-)
-
-
-def evaluate_claims(study: Study | dict[str, Summary]) -> list[ClaimResult]:
+def evaluate_claims(
+    study: Study | dict[str, Summary], entries: Sequence[claims.Claim] | None = None, level: float = SUCCESS_MIN
+) -> list[ClaimResult]:
+    """The claims (the paper's and any registered; or `entries`), Holm-corrected over their parts."""
     if not isinstance(study, Study):
         study = Study.of(study)
-    return [ClaimResult(cid, text, parts(study)) for cid, text, parts in CLAIMS]
+    return claims.evaluate(study, entries, level)
 
 
 # -- figures --------------------------------------------------------------------------------
@@ -926,9 +694,9 @@ def _final_tables(study: Study) -> list[str]:
     out = [
         "### Final success",
         "",
-        "Mean and interquartile mean (IQM) over seeds, each with its 95 % interval (expanded percentile "
-        f"bootstrap, rliable). *Seeds >= {SUCCESS_MIN}*: the seeds that converge, with the Wilson interval of "
-        "that fraction.",
+        f"Mean and interquartile mean (IQM) over seeds; intervals: {stats.MEAN.caption()}. *Seeds >= "
+        f"{SUCCESS_MIN}*: the seeds whose final success (all robots) reaches {SUCCESS_MIN}, with the "
+        f"{stats.RATE.caption()} of that fraction (the level alone; the claims add the plateau).",
         "",
         "| scenario | seeds | source | all: mean | all: IQM | clean: mean | clean: IQM | perturbed: mean "
         f"| perturbed: IQM | seeds >= {SUCCESS_MIN} |",
@@ -941,7 +709,7 @@ def _final_tables(study: Study) -> list[str]:
         "",
         "### Final score",
         "",
-        "Episode score (sum of rewards), mean and IQM over seeds with 95 % intervals.",
+        f"Episode score (sum of rewards), mean and IQM over seeds; intervals: {stats.MEAN.caption()}.",
         "",
         "| scenario | seeds | all: mean | all: IQM | clean: mean | perturbed: mean |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -955,14 +723,20 @@ def _final_tables(study: Study) -> list[str]:
     return out
 
 
-def _diff_cell(d: stats.Difference, na: int, nb: int) -> str:
+def _diff_cell(d: stats.Difference, na: int, nb: int, p_bh: float, p_holm: float) -> str:
     if not math.isfinite(d.value):
         return "—"
     if not d.decides:
         return f"{d.text()}: too few seeds ({min(na, nb)} < {stats.MIN_SEEDS})"
+    word = "higher" if d.sign > 0 else "lower"
+    ps = f"p {d.p:.3f}, BH {p_bh:.3f}, Holm {p_holm:.3f}"
+    if d.sign and p_holm < stats.ALPHA:
+        return f"{d.text()}: **{word}** ({ps})"
+    if d.sign and p_bh < stats.ALPHA:
+        return f"{d.text()}: **{word}**, not under Holm ({ps})"
     if d.sign:
-        return f"{d.text()}: **{'higher' if d.sign > 0 else 'lower'}**"
-    return f"{d.text()}: {NO_DIFFERENCE} ({na} vs {nb} seeds)"
+        return f"{d.text()}: {word} uncorrected only ({ps})"
+    return f"{d.text()}: {NO_DIFFERENCE} ({na} vs {nb} seeds; p {d.p:.3f})"
 
 
 def _against_base(study: Study) -> list[str]:
@@ -970,20 +744,34 @@ def _against_base(study: Study) -> list[str]:
         return []
     base = study.sums["base"]
     ref = base.success("clean")
+    rows = []
+    for name, s in study.sums.items():
+        if name == "base":
+            continue
+        paired = s.seeds == base.seeds
+        diffs = [
+            stats.compare_paired([s.success(g)], [ref], study.reps) if paired else study.compare([s.success(g)], [ref])
+            for g in GROUPS
+        ]
+        rows.append((name, s, diffs))
+    ps = [d.p for _, _, ds in rows for d in ds]
+    adjusted = iter(zip(stats.bh(ps), stats.holm(ps)))
+    methods = sorted({d.method.caption() for _, _, ds in rows for d in ds})
     out = [
         "### Against base",
         "",
-        "Difference of mean final success, scenario - base, with its 95 % interval (stratified two-sample "
-        "bootstrap, expanded): *lower* / *higher* only when the interval excludes 0. The clean and perturbed "
-        "groups are compared with base's robots (all clean).",
+        "Difference of mean final success, scenario - base. Intervals: "
+        + "; ".join(methods)
+        + ". *lower* / *higher* in bold when the interval excludes 0 and the difference stays decided after "
+        "Benjamini-Hochberg over this table's cells (false-discovery rate 5 %; *not under Holm* where the "
+        "family-wise correction undoes it); *uncorrected only* where it excludes 0 at 5 % alone. The clean and "
+        "perturbed groups are compared with base's robots (all clean).",
         "",
         "| scenario | all - base | clean - base | perturbed - base |",
         "| --- | --- | --- | --- |",
     ]
-    for name, s in study.sums.items():
-        if name == "base":
-            continue
-        cells = [_diff_cell(study.compare([s.success(g)], [ref]), s.n, base.n) for g in GROUPS]
+    for name, s, diffs in rows:
+        cells = [_diff_cell(d, s.n, base.n, *next(adjusted)) for d in diffs]
         out.append(f"| {name} | {' | '.join(cells)} |")
     return out
 
@@ -992,22 +780,82 @@ def _curves_table(study: Study) -> list[str]:
     curved = {n: s for n, s in study.sums.items() if s.has_curves}
     if not curved:
         return []
-    est = stats.estimates({n: s.instability for n, s in curved.items()}, reps=study.reps)
+    parts = {n: claims.instability(s) for n, s in curved.items()}
+    est = stats.estimates({(n, k): v[k] for n, v in parts.items() for k in ("raw", "excess")}, reps=study.reps)
+    episodes = sorted({claims.episodes_per_eval(s) for s in curved.values()})
     out = [
         "### Learning curves",
         "",
-        "Training evaluations (few episodes each). Steps to 90 %: first evaluation with `all_success` >= 0.9 "
-        "(mean over the seeds that got there). Instability and start as defined in the rule; instability "
-        "with its 95 % interval.",
+        f"Training evaluations ({', '.join(map(str, episodes))} episodes each over all robots). Steps to 90 %: "
+        "first evaluation with `all_success` >= 0.9 (mean over the seeds that got there). Instability over the "
+        f"last {LAST_FRACTION:.0%} of the evaluations: the raw std; the *noise floor*, the std that the binomial "
+        "noise of an evaluation's episodes alone gives (mean over seeds); the share of the raw variance that "
+        "floor explains; and the instability *above the floor* that the claims test. First evaluation: the "
+        f"initial-condition measure. Intervals: {stats.MEAN.caption()}.",
         "",
-        "| scenario | seeds | steps to 90 % | instability (last-20 % success std) | start (first-20 % success) |",
-        "| --- | --- | --- | --- | --- |",
+        "| scenario | seeds | steps to 90 % | raw std | noise floor | floor / raw variance | above the floor "
+        "| first evaluation | plateaued seeds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for n, s in curved.items():
+        raw, floor = parts[n]["raw"], parts[n]["floor"]
+        # np.std (ddof 0) against the floor: the share of the observed spread that is evaluation noise
+        k = claims.window(len(s.runs[0].steps))
+        share = float(np.mean(floor**2)) / max(float(np.mean(raw**2)) * k / (k - 1), 1e-12)
+        first = claims.first_eval(s)
+        flat = claims.plateaued(s)
         out.append(
-            f"| {n} | {s.n} | {_to_90(s)} | {est[n]['mean'].text('.3f')} | {np.mean(s.start):.2f} "
-            f"(min {np.min(s.start):.2f}) |"
+            f"| {n} | {s.n} | {_to_90(s)} | {est[(n, 'raw')]['mean'].text('.3f')} | {np.mean(floor):.3f} "
+            f"| {share:.0%} | {est[(n, 'excess')]['mean'].text('.3f')} | {np.mean(first):.2f} "
+            f"(min {np.min(first):.2f}) | {int(flat.sum())}/{s.n} |"
         )
+    return out
+
+
+def _claims_table(results: Sequence[ClaimResult]) -> list[str]:
+    out = [
+        "| claim | the paper says | tested as (parts) | our evidence (uncorrected -> BH) | verdict (BH) "
+        "| Holm | uncorrected |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for c in results:
+        tested = "<br>".join(s.describe() for s in c.specs)
+        evidence = "<br>".join(
+            f"*{p.outcome}*"
+            + (f" -> *{p.corrected}*" if p.corrected and p.corrected != p.outcome else "")
+            + (f" (p {p.p:.4f}, BH {p.p_bh:.3f}, Holm {p.p_holm:.3f})" if math.isfinite(p.p_holm) else "")
+            + f": {p.evidence}"
+            for p in c.parts
+        )
+        out.append(
+            f"| {c.id} | {c.statement} | {tested} | {evidence} | **{c.verdict}** | {c.holm} | {c.uncorrected} |"
+        )
+    verdicts = (REPRODUCED, PARTLY, NOT_REPRODUCED, UNDECIDED, NOT_TESTED)
+    getters: tuple[tuple[str, Callable[[ClaimResult], str]], ...] = (
+        ("Summary (BH)", lambda c: c.verdict), ("Holm", lambda c: c.holm), ("Uncorrected", lambda c: c.uncorrected),
+    )  # fmt: skip
+    for label, get in getters:
+        counts = {v: sum(get(c) == v for c in results) for v in verdicts}
+        out += ["", f"{label}: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + "."]
+    return out
+
+
+def _sensitivity_table(by_level: dict[float, list[ClaimResult]]) -> list[str]:
+    levels = list(by_level)
+    out = [
+        "### Sensitivity to the convergence level",
+        "",
+        "Each claim's verdict (BH; Holm / uncorrected in brackets) with a seed counted as converging at final success "
+        f">= {' / '.join(map(str, levels))} (and a plateau). Claims whose parts do not count converging seeds "
+        "cannot change.",
+        "",
+        "| claim | " + " | ".join(f"level {x}" for x in levels) + " |",
+        "| --- |" + " --- |" * len(levels),
+    ]
+    for i, c in enumerate(by_level[levels[0]]):
+        cells = [f"{r.verdict} ({r.holm} / {r.uncorrected})" for r in (by_level[x][i] for x in levels)]
+        mark = "" if len(set(cells)) == 1 else " (changes)"
+        out.append(f"| {c.id}{mark} | " + " | ".join(cells) + " |")
     return out
 
 
@@ -1015,7 +863,7 @@ def _runs_table(study: Study) -> list[str]:
     out = [
         "## Every run",
         "",
-        "Each run's final success per group with its 95 % Wilson interval over the episodes it was measured on.",
+        f"Each run's final success per group with its {stats.RATE.caption()} over the episodes it was measured on.",
         "",
         "| run | source | episodes (all / clean / perturbed) | all | clean | perturbed |",
         "| --- | --- | --- | --- | --- | --- |",
@@ -1032,8 +880,11 @@ def _runs_table(study: Study) -> list[str]:
     return out
 
 
-def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
-    """The text of REPORT.md (figures are written alongside unless `figures` is False)."""
+def render(
+    results: Path, reps: int = stats.REPS, figures: bool = True, entries: Sequence[claims.Claim] | None = None
+) -> str:
+    """The text of REPORT.md (figures are written alongside unless `figures` is False); the claims are
+    the paper's and any registered (claims.register), or `entries`."""
     runs = load_runs(results)
     if not runs:
         runs = runs_from_evaluations(results)
@@ -1041,16 +892,12 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     stale = [r.name for r in runs if r.complete and r.recorded and r.name not in evals] if evals else []
     study = Study.of(summarize(runs, evals), reps=reps)
     pngs = write_figures(study, results) if figures else []
-    claims = evaluate_claims(study)
+    entries = claims.registered() if entries is None else list(entries)
+    by_level = {x: evaluate_claims(study, entries, x) for x in SENSITIVITY}
+    found = by_level[SUCCESS_MIN]
     out = [f"# Study report: {results.name}", "", "## Setup", "", *_setup(runs, study, evals), ""]
-    out += ["## Verdict rule", "", VERDICT_RULE, "## Claims", ""]
-    out += ["| claim | the paper says | our evidence | verdict |", "| --- | --- | --- | --- |"]
-    for c in claims:
-        evidence = "<br>".join(f"*{p.outcome}*: {p.evidence}" for p in c.parts)
-        out.append(f"| {c.id} | {c.statement} | {evidence} | **{c.verdict}** |")
-    verdicts = (REPRODUCED, PARTLY, NOT_REPRODUCED, UNDECIDED, NOT_TESTED)
-    counts = {v: sum(c.verdict == v for c in claims) for v in verdicts}
-    out += ["", "Summary: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ".", ""]
+    out += ["## Verdict rule", "", verdict_rule(entries), "## Claims", ""]
+    out += [*_claims_table(found), "", *_sensitivity_table(by_level), ""]
     out += ["## Per-scenario results", "", *_final_tables(study), ""]
     out += [*_against_base(study), ""] if "base" in study.sums and len(study.sums) > 1 else []
     out += [*_curves_table(study), ""] if any(s.has_curves for s in study.sums.values()) else []
@@ -1065,8 +912,10 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     return "\n".join(out)
 
 
-def write_report(results: Path, reps: int = stats.REPS, figures: bool = True) -> Path:
-    text = render(results, reps, figures)
+def write_report(
+    results: Path, reps: int = stats.REPS, figures: bool = True, entries: Sequence[claims.Claim] | None = None
+) -> Path:
+    text = render(results, reps, figures, entries)
     path = results / "REPORT.md"
     path.write_text(text + "\n")
     return path
@@ -1078,7 +927,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--reps", type=int, default=stats.REPS, help=f"bootstrap resamples per interval (default {stats.REPS})"
     )
+    p.add_argument(
+        "--claims", type=Path, metavar="FILE",
+        help="a JSON list of extra claims, each {id, statement, parts: [{rule, a, b, group}]} (study/claims.py)",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    entries = None
+    if args.claims is not None:
+        try:
+            entries = [*claims.registered(), *claims.load_claims(args.claims)]
+        except ValueError as e:
+            p.error(str(e).replace("\n", " "))
+        if len({c.id for c in entries}) < len(entries):
+            p.error(f"{args.claims}: a claim id repeats one of the paper's or another of the file's")
     if not args.results.is_dir():
         p.error(f"{args.results} is not a directory")
     if not 100 <= args.reps <= 1_000_000:
@@ -1090,7 +951,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{args.results} holds no complete run (a directory with config.json, metrics.csv, final.json) "
                 f"and no {EVALUATIONS} of runs named <scenario>-s<seed>"
             )
-        path = write_report(args.results, args.reps)
+        path = write_report(args.results, args.reps, entries=entries)
     except ReportError as e:
         p.error(str(e))
     print(f"wrote {path}")
