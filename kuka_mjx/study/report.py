@@ -830,6 +830,13 @@ def _claims_table(results: Sequence[ClaimResult]) -> list[str]:
         out.append(
             f"| {c.id} | {c.statement} | {tested} | {evidence} | **{c.verdict}** | {c.holm} | {c.uncorrected} |"
         )
+    out += [
+        "",
+        f"Intervals: differences, {stats.PAIRED.caption()} (*paired*: the same seeds in both arms) or "
+        f"{stats.DIFF.caption()} (*two-sample*); means, {stats.MEAN.caption()}; fractions of seeds, "
+        f"{stats.RATE.caption()}. p: each part's own test; BH, Holm: adjusted over the table's "
+        f"{sum(p.tested for c in results for p in c.parts)} tested parts.",
+    ]
     verdicts = (REPRODUCED, PARTLY, NOT_REPRODUCED, UNDECIDED, NOT_TESTED)
     getters: tuple[tuple[str, Callable[[ClaimResult], str]], ...] = (
         ("Summary (BH)", lambda c: c.verdict), ("Holm", lambda c: c.holm), ("Uncorrected", lambda c: c.uncorrected),
@@ -880,6 +887,15 @@ def _runs_table(study: Study) -> list[str]:
     return out
 
 
+def _figure_caption(stem: str) -> str:
+    """The interval method under each figure, as under each table."""
+    if stem == "final_success":
+        return f"{stem}: each scenario's mean and IQM over seeds, per group; intervals: {stats.MEAN.caption()}."
+    if stem == "profiles":
+        return f"{stem}: rliable performance profiles of final success; bands: {stats.MEAN.caption()}."
+    return f"{stem}: each group's mean over seeds at every training evaluation; bands: {stats.MEAN.caption()}."
+
+
 def render(
     results: Path, reps: int = stats.REPS, figures: bool = True, entries: Sequence[claims.Claim] | None = None
 ) -> str:
@@ -905,7 +921,7 @@ def render(
         out += [f"Not re-evaluated at their final step (training evaluations used): {', '.join(stale)}.", ""]
     out += [*_runs_table(study), "", "## Figures", ""]
     for p in pngs:
-        out += [f"![{p.stem}]({p.name})", ""]
+        out += [f"![{p.stem}]({p.name})", "", f"*{_figure_caption(p.stem)}*", ""]
     kept = sorted(p.name for p in results.glob("*.png") if p not in pngs)
     if figures and kept:
         out += [f"Not drawn by this report (left from an earlier one, possibly of other rules): {', '.join(kept)}.", ""]
