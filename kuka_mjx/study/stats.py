@@ -26,8 +26,8 @@ One method per kind of quantity, each named with its level wherever it is printe
 - a difference of two independent sets of seeds (or any weighted contrast of scenario means,
   e.g. a trend over robot counts): DIFF, scipy's percentile bootstrap, each scenario's seeds
   resampled apart, expanded; its p-value is the level at which that interval reaches the null
-  (the counted tail; deep in the tail, where counts are floored at 1/reps, the bootstrap's
-  standard error's normal approximation);
+  (the counted tail; where no resample reaches the null, at most the bound 1/reps gives, the
+  bootstrap's standard error's normal approximation);
 - a seed-paired difference (seed k starts from the same networks in both arms): PAIRED, the same
   bootstrap of the per-seed differences, each pair of scenarios resampled apart;
 - a success rate over episodes, or a fraction of seeds: RATE, the Wilson score interval (its
@@ -253,9 +253,6 @@ class Difference:
         return f"{self.value:{fmt}} [{self.low:{fmt}}, {self.high:{fmt}}]"
 
 
-TAIL_COUNT = 25  # resamples beyond the null from which the counted tail is precise enough to be the p-value
-
-
 def _expanded_p(q: float, n: int) -> float:
     """The nominal alpha whose expanded interval has two-sided tail mass q: inverts
     1 - level(alpha) = 2 Phi(-sqrt(n / (n - 1)) t(1 - alpha / 2, n - 1))."""
@@ -269,14 +266,14 @@ def _bootstrap_p(boot: np.ndarray, value: float, null: float, n: int) -> float:
     """The p-value that goes with the expanded percentile interval: the nominal alpha at which the
     interval's end reaches `null`, so p < 0.05 exactly when the 95 % interval excludes it.
 
-    The tail beyond `null` is counted where at least TAIL_COUNT resamples lie there; deeper in the
-    tail a count is floored at ~1/reps (which no correction for many tests could use), so there the
-    p-value is the smaller of the counted one and the normal approximation from the bootstrap's
-    standard error (both far below 0.05: the decision is the same)."""
+    The tail beyond `null` is counted. Where no resample reaches `null` the count only bounds p
+    (at ~1/reps, which no correction for many tests could use): there p is the smaller of that bound
+    and the normal approximation from the bootstrap's standard error (both far below 0.05: the
+    decision is the same)."""
     boot = np.asarray(boot, float)
     beyond = int(min(np.sum(boot <= null), np.sum(boot >= null)))
     counted = _expanded_p(min(1.0, 2 * (beyond + 1) / (len(boot) + 1)), n)
-    if beyond >= TAIL_COUNT:
+    if beyond > 0:
         return counted
     se = float(np.std(boot))
     normal = _expanded_p(float(2 * stats.norm.sf(abs(value - null) / se)), n) if se > 0 else 0.0
