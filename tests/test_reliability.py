@@ -252,7 +252,8 @@ def test_non_finite_parameters_stop_the_run_before_anything_is_written(tiny_conf
     run = tmp_path / "run"
     code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(run)])
     assert code == 2 and err.count("\n") == 1 and "training diverged" in err, err
-    assert verified_step(run) == 2 and len((run / "metrics.csv").read_text().splitlines()) == 2
+    # The first evaluation (update 1) and its checkpoint stand; nothing of the NaN update is written.
+    assert verified_step(run) == 1 and len((run / "metrics.csv").read_text().splitlines()) == 2
     assert not (run / "policy").exists() and not (run / "final.json").exists()
 
 
@@ -442,7 +443,7 @@ def test_disk_full_during_a_checkpoint_keeps_the_newest_complete_one_resumable(t
         code, _, err = run_main_fd(train.main, ["--resume", str(run)])
         assert code == 2 and err.count("\n") == 1, err
         assert "No space left on device" in err and f"--resume {run}" in err, err
-        assert verified_step(run) == 4 and [p.name for p in (run / "checkpoints").iterdir()] == ["4"]
+        assert verified_step(run) == 2 and [p.name for p in (run / "checkpoints").iterdir()] == ["2"]
         assert not (run / "final.json").exists()
         filler.unlink(missing_ok=True)
         monkeypatch.undo()
