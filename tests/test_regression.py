@@ -38,10 +38,9 @@ LEGACY_TINY = {
 EXACT = {"env_steps", "updates", "nonfinite_resets"} | {
     f"{group}_{field}" for group in ("all", "clean", "perturbed") for field in ("success", "length")
 } | {"train_success"}
-# The largest relative spread measured across ISAs and core counts (--measure) was ~1e-5 (the
-# 6th significant digit, as the Intel-written and AMD-run files differed); 1e-3 leaves two
-# orders of magnitude for CPUs not measured while staying ten times below the smallest change
-# of behaviour it must catch.
+# Measured (module docstring): every variant's every cell within 1e-3 of its own value, the
+# largest 9e-4 for a score's std under SSE4.2, which `scale` compares on its score instead; each
+# behaviour change tried moved 12-27 cells beyond 1e-3, its largest by 1.8e-2 to 1.1e-1.
 RTOL = 1e-3
 # Values that are differences of nearly equal numbers (a clipped surrogate near 0, a KL of 1e-2)
 # carry the absolute rounding error of their terms, not a relative one.
