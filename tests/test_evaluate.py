@@ -125,3 +125,32 @@ def test_bad_under_is_one_line_exit_2(tiny_run, capsys, args, message):
     assert evaluate.main([str(run_dir), *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
+
+
+def test_initial_evaluates_the_networks_training_starts_from(tiny_run, tiny_config, tmp_path, capsys):
+    """--initial rebuilds each seed's step-0 state as training does (the vmapped init of runs.loop)
+    and needs only config.json: no checkpoint is read."""
+    import shutil
+
+    import numpy as np
+
+    from kuka_mjx.runs.loop import _compiled
+
+    algo, init_batched, _, _ = _compiled(tiny_config.static_key())
+    perts = tiny_config.make_scenario().stacked(algo.env.sensor_size)
+    batched = init_batched(jax.random.PRNGKey(tiny_config.seed)[None], jax.tree.map(lambda x: x[None], perts))
+    _, _, init = evaluate._evaluator(tiny_config.static_key())
+    single = init(jax.random.PRNGKey(tiny_config.seed), perts)
+    for a, b in zip(jax.tree.leaves(batched.params), jax.tree.leaves(single.params)):
+        np.testing.assert_allclose(np.asarray(a)[0], np.asarray(b), rtol=1e-6, atol=1e-7)
+
+    run_dir, _ = tiny_run
+    bare = tmp_path / "IF2-s0"
+    bare.mkdir()
+    shutil.copy(run_dir / "config.json", bare / "config.json")
+    out = tmp_path / "initial.json"
+    assert evaluate.main([str(bare), "--initial", "--episodes", "1", "--json", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    assert row["env_steps"] == 0 and row["all"]["episodes"] == 4 and "@0 steps" in capsys.readouterr().out
+    code = evaluate.main([str(bare), "--episodes", "1"])  # without --initial it needs a checkpoint
+    assert code == 2 and "checkpoint" in capsys.readouterr().err

@@ -24,6 +24,8 @@ import csv
 import io
 from pathlib import Path
 
+import pytest
+
 FIXTURE = Path(__file__).parent / "data" / "tiny_metrics.csv"
 # Round one's path (`--preset legacy`: the MuJoCo-servo arm, Brax's loss with GAE recomputed in
 # every minibatch), the only run of that loss in the suite. Written on an Intel CPU at b83f426
@@ -97,6 +99,7 @@ def test_tiny_run_matches_the_stored_run_within_tolerance(tiny_run):
     assert differences((out / "metrics.csv").read_text(), FIXTURE.read_text()) == []
 
 
+@pytest.mark.slow  # its own program (the legacy loss and arm) in a fresh process: ~35 s warm, ~130 s cold
 def test_legacy_tiny_run_matches_the_run_stored_on_another_cpu(tmp_path):
     from kuka_mjx import runs as run_io
     from kuka_mjx.runs.config import PRESETS, TrainConfig

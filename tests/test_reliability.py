@@ -774,7 +774,8 @@ def test_rollout_video_on_a_full_disk_is_one_line_and_leaves_no_empty_video(expo
             import mediapy
 
             monkeypatch.setattr(mediapy, "write_video", lambda path, *a, **k: _full_at_once(path))
-        code, _, err = run_main_fd(rollout.main, [str(exported_run.path), "--episodes", "1", "--video", str(video)])
+        argv = [str(exported_run.path), "--episodes", "1", "--max-steps", "20", "--video", str(video)]
+        code, _, err = run_main_fd(rollout.main, argv)
         assert code == 2 and len(err.strip().splitlines()) == 1, err
         assert f"cannot write --video {video}" in err and "Traceback" not in err, err
         assert not video.exists() and not list(video.parent.glob("*.tmp")), list(video.parent.iterdir())

@@ -87,11 +87,17 @@ PAPER_LIKE = {
 
 
 def write_study(root, levels, seeds=range(10), rng_seed=0) -> None:
-    rng = np.random.default_rng(rng_seed)
+    """Synthetic runs, and an initial.json of their step-0 policies (scores near -1000, success 0)."""
+    rng, rng_initial = np.random.default_rng(rng_seed), np.random.default_rng(rng_seed + 1)
+    initial = []
     for scenario, (level, spread, wobble) in levels.items():
         for k in seeds:
             final = float(np.clip(rng.normal(level, spread), 0.0, 1.0 - wobble))
             write_run(root, scenario, k, curve(final, wobble, start=rng.uniform(0.0, 0.3)))
+            initial.append(_evaluation(f"{scenario}-s{k}", 0, dict.fromkeys(run_io.GROUPS, 0.0)))
+            for g in run_io.GROUPS:
+                initial[-1][g]["score"] = float(rng_initial.normal(-1000, 50))
+    (root / report.INITIAL).write_text(json.dumps(initial))
 
 
 def study(root) -> report.Study:
@@ -230,6 +236,24 @@ def test_missing_scenarios_and_curves_are_not_tested(tmp_path):
     assert v["C7"] == report.PARTLY  # its pooled part and one pair hold; seven pairs were not run
     not_run = ("C1", "C2", "C3", "C4", "C6", "C8", "C9", "C10", "C11", "C12", "C13")
     assert all(v[c] == report.NOT_TESTED for c in not_run)
+
+
+def test_c11_ranks_seeds_by_their_initial_policy_not_their_first_evaluation(tmp_path):
+    """The seeds whose step-0 policy scores least are judged; without initial.json C11 is not tested."""
+    write_study(tmp_path, {"base": PAPER_LIKE["base"]})
+    initial = []
+    for k in range(10):  # seeds 0-4 start worst and never converge; their first evaluations are the best
+        write_run(tmp_path, "OF15", k, curve(0.3 if k < 5 else 0.95, start=0.3 if k < 5 else 0.0))
+        initial.append(_evaluation(f"OF15-s{k}", 0, dict.fromkeys(run_io.GROUPS, 0.0)))
+        for g in run_io.GROUPS:
+            initial[-1][g]["score"] = -2000.0 + 100 * k
+    rows = json.loads((tmp_path / report.INITIAL).read_text())
+    (tmp_path / report.INITIAL).write_text(json.dumps(rows + initial))
+    (part,) = report.evaluate_claims(study(tmp_path), [c for c in claims.CLAIMS if c.id == "C11"])[0].parts
+    assert part.outcome == report.CONTRADICTED and "s0 -2000, s1 -1900" in part.evidence, part.evidence
+    (tmp_path / report.INITIAL).unlink()
+    (part,) = report.evaluate_claims(study(tmp_path), [c for c in claims.CLAIMS if c.id == "C11"])[0].parts
+    assert part.outcome == report.NOT_TESTED and "--initial --json" in part.evidence, part.evidence
 
 
 def test_summary_numbers_on_a_known_curve(tmp_path):

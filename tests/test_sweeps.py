@@ -301,6 +301,7 @@ def test_ray_backend_gathers_results_into_the_sweep_dir(local_ray, one_by_one, t
 # -- the processes backend ------------------------------------------------------------------
 
 
+@pytest.mark.slow  # two worker processes, each tracing the program anew: ~75 s
 def test_processes_backend_trains_groups_in_worker_processes(one_by_one, tmp_path):
     out = tmp_path / "results"
     argv = ["--scenarios", "base", "--seeds", "0,1", *TINY_SWEEP_ARGS, "--out", str(out)]

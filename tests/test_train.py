@@ -117,8 +117,8 @@ def test_cli_signal_then_resume(tiny_run, tmp_path, sig):
     if sig == signal.SIGINT and proc.returncode != 0:  # it may also have finished first
         assert proc.returncode == 130, err
         assert "--resume" in err
-    resumed = train_cli("--resume", str(run), env=env)
-    assert resumed.returncode == 0, resumed.stderr
+    # In this process: the resume compiles nothing new (tiny_run's program), a second train.py would trace anew.
+    assert train.main(["--resume", str(run)]) == 0
     assert (run / "metrics.csv").read_text() == (out / "metrics.csv").read_text()
     assert not list((run / "checkpoints").glob("*tmp*")), "a half-written checkpoint was left behind"
 

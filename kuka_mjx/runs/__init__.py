@@ -12,6 +12,7 @@ from typing import Any
 
 _WHERE = {
     "enable_compilation_cache": "cache",
+    "load_config": "checkpoint",
     "load_resumable": "checkpoint",
     "restore_latest": "checkpoint",
     "DEFAULT_PRESET": "config",

@@ -36,6 +36,13 @@ from kuka_mjx.runs.rundir import write_atomic
 
 def load_resumable(run_dir: Path) -> TrainConfig:
     """The config of a run that can be resumed, or a RunError saying why not."""
+    config = load_config(run_dir)
+    verified_step(run_dir)
+    return config
+
+
+def load_config(run_dir: Path) -> TrainConfig:
+    """The run's config.json, checked as a resume checks it (its checkpoints are not looked at)."""
     if not (run_dir / "config.json").is_file():
         raise RunError(f"{run_dir} is not a run directory (no config.json)")
     try:
@@ -51,7 +58,6 @@ def load_resumable(run_dir: Path) -> TrainConfig:
                 raise ValueError(f"field {field!r} is {config.get(field)!r}, expected one of {', '.join(choices)}")
     except (OSError, ValueError, TypeError, KeyError) as e:  # ValueError covers bad JSON and bad UTF-8
         raise RunError(f"{run_dir / 'config.json'} is corrupt ({e}); it cannot be resumed or evaluated") from e
-    verified_step(run_dir)
     return config
 
 

@@ -10,7 +10,10 @@ same deterministic evaluation as training (`PPO.evaluate`) with `--episodes` per
 an evaluation seed of its own, then prints success, score and length for all robots and the
 clean and perturbed groups, with the success rate's 95 % Wilson interval. `--under` swaps
 each run's perturbations for another scenario's (the transfer question: does a policy
-trained under A work under B?). Nothing in the run directory is written.
+trained under A work under B?). `--initial` evaluates each run's *initial* networks instead
+(step 0, rebuilt from its seed exactly as training starts; no checkpoint is read): the
+runs' starting conditions, which claim C11 ranks seeds by (sweeps.report reads
+RESULTS_DIR/initial.json). Nothing in the run directory is written.
 
 Bad input (a missing run, no or a corrupt checkpoint, runs of different configurations,
 episodes < 1, an unknown --under scenario, an unwritable or existing --json) is a one-line
@@ -64,17 +67,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="evaluate under this scenario's perturbations instead of each run's own (e.g. IF30: every robot IF)",
     )
     p.add_argument("--magnitude", type=cli.magnitude, help="the --under scenario's magnitude in metres")
+    p.add_argument(
+        "--initial",
+        action="store_true",
+        help="evaluate each run's initial networks (step 0, from its seed) instead of its newest checkpoint",
+    )
     p.add_argument("--json", type=Path, help="also write the results to this new file")
     p.add_argument("--force", action="store_true", help="let --json replace an existing file")
     return p.parse_args(argv)
 
 
 @functools.lru_cache(maxsize=4)
-def _evaluator(static: TrainConfig) -> tuple[Any, Callable]:
-    """The algorithm of `static` (a static key, episodes included) and its jitted evaluation:
-    traced and compiled once per process, not once per call (transfer, tests, the fuzz)."""
+def _evaluator(static: TrainConfig) -> tuple[Any, Callable, Callable]:
+    """The algorithm of `static` (a static key, episodes included), its jitted evaluation and
+    init: traced and compiled once per process, not once per call (transfer, tests, the fuzz)."""
     algo = make_algo(static)
-    return algo, jax.jit(algo.evaluate)
+    return algo, jax.jit(algo.evaluate), jax.jit(algo.init)
 
 
 def evaluate_runs(
@@ -83,15 +91,17 @@ def evaluate_runs(
     seed: int,
     under: str | None = None,
     under_magnitude: float | None = None,
+    initial: bool = False,
 ) -> list[dict[str, Any]]:
-    """Evaluate each run's newest checkpoint; one dict of group metrics per run.
+    """Evaluate each run's newest checkpoint (or, with `initial`, its step-0 networks); one dict
+    of group metrics per run.
 
     `under` (a scenario name, with `under_magnitude`) evaluates every policy with its robots
     under that scenario's perturbations instead of the ones it trained with: `IF30` on a
     30-robot run puts every robot under IF, i.e. 30 new robots with an error unseen or seen.
     """
     column = None if under is None else (under, under_magnitude)
-    return [rows[0] for rows in evaluate_matrix(run_dirs, episodes, seed, [column])]
+    return [rows[0] for rows in evaluate_matrix(run_dirs, episodes, seed, [column], initial=initial)]
 
 
 def evaluate_matrix(
@@ -100,10 +110,12 @@ def evaluate_matrix(
     seed: int,
     columns: list[tuple[str, float | None] | None],
     done: Callable[[Path, list[dict[str, Any]]], None] | None = None,
+    initial: bool = False,
 ) -> list[list[dict[str, Any]]]:
     """Each run under each column's (scenario, magnitude), None being the run's own; one
-    compiled evaluation serves them all. `done(run_dir, rows)` is called after each run."""
-    configs = [run_io.load_resumable(d) for d in run_dirs]
+    compiled evaluation serves them all. `done(run_dir, rows)` is called after each run.
+    `initial`: the runs' step-0 networks (rebuilt from each seed), not their checkpoints."""
+    configs = [run_io.load_config(d) if initial else run_io.load_resumable(d) for d in run_dirs]
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
         raise RunError("runs evaluated together must share one configuration (all but scenario and seed)")
@@ -113,10 +125,13 @@ def evaluate_matrix(
             targets.append(None if column is None else pert.scenario(column[0], configs[0].robots, column[1]))
         except ValueError as e:
             raise RunError(f"--under: {e}") from e
-    algo, evaluate = _evaluator(statics.pop())
+    algo, evaluate, init = _evaluator(statics.pop())
     results = []
     for run_dir, config in zip(run_dirs, configs):
-        ts = run_io.restore_latest(run_dir, algo, config)
+        if initial:  # the state training starts from: the same key and perturbations as runs.loop
+            ts = init(jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.sensor_size))
+        else:
+            ts = run_io.restore_latest(run_dir, algo, config)
         rows = []
         for column, target in zip(columns, targets):
             scenario = config.make_scenario() if target is None else target
@@ -187,7 +202,7 @@ def _main(argv: list[str] | None) -> int:
                 raise RunError(f"{d} is not a directory")
         if args.json is not None:  # checked before the evaluation's work, not after it
             check_writable_file(args.json, "--json", overwrite=args.force)
-        results = evaluate_runs(args.runs, args.episodes, args.seed, args.under, args.magnitude)
+        results = evaluate_runs(args.runs, args.episodes, args.seed, args.under, args.magnitude, args.initial)
     except RunError as e:
         print(f"python -m kuka_mjx.evaluate: error: {e}", file=sys.stderr)
         return 2

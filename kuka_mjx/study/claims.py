@@ -29,6 +29,8 @@ import numpy as np
 from kuka_mjx import runs as run_io
 from kuka_mjx.study import stats
 
+INITIAL_FILE = "initial.json"  # kuka_mjx.evaluate --initial --json output: the step-0 policies (claim C11)
+
 if TYPE_CHECKING:  # report imports this module; the types only
     from kuka_mjx.study.report import Study, Summary
 
@@ -194,6 +196,13 @@ def episodes_per_eval(s: Summary, group: str = "all") -> int:
     return int(run_io.group_sizes(s.runs[0].config)[group] * s.runs[0].config.eval_episodes)
 
 
+def initial_eval(s: Summary, group: str = "all", metric: str = "score") -> np.ndarray | None:
+    """Each seed's initial (step-0) policy's `metric` from initial.json; None unless every seed has one."""
+    if any(r.initial is None for r in s.runs):
+        return None
+    return np.array([float(r.initial[group][metric]) for r in s.runs])
+
+
 def first_eval(s: Summary, group: str = "all") -> np.ndarray:
     """Each seed's first training evaluation's success: the nearest the runs record to the initial policy."""
     return np.array([float(r.metrics[f"{group}_success"][0]) for r in s.runs])
@@ -309,13 +318,21 @@ def _bad_start(study: Study, spec: PartSpec, level: float) -> Part:
     if (miss := _missing(study, [name], curves=True)) is not None:
         return miss
     s = study.sums[name]
-    start = first_eval(s, "all" if spec.group == BOTH else spec.group)
+    group = "all" if spec.group == BOTH else spec.group
+    start = initial_eval(s, group)
+    if start is None:
+        how = f"python -m kuka_mjx.evaluate RESULTS/{name}-s*/ --initial --json RESULTS/{INITIAL_FILE}"
+        return Part(NOT_TESTED, f"{name}: no {INITIAL_FILE} with every seed's initial policy ({how})")
+    success = initial_eval(s, group, "success")
     order = sorted(range(s.n), key=lambda i: (start[i], s.seeds[i]))
     worst = np.array(sorted(order[: s.n // 2]), int)
-    starts = ", ".join(f"s{s.seeds[i]} {start[i]:.2f}" for i in worst)
+    starts = ", ".join(f"s{s.seeds[i]} {start[i]:.0f}" for i in worst)
     conv = converged(s, level, spec.group)[worst]
-    step = _steps(float(s.runs[0].steps[0]))
-    label = f"{name}{_g(spec)}'s {len(worst)} seeds with the worst first evaluation (at {step} steps: {starts})"
+    label = (
+        f"{name}{_g(spec)}'s {len(worst)} seeds whose initial policy scores least (score at step 0: {starts}; "
+        f"all {s.n} seeds' initial scores {np.min(start):.0f} to {np.max(start):.0f}, initial success "
+        f"{np.min(success):.2f} to {np.max(success):.2f})"
+    )
     return _count_part(study, name, conv, label, False, level, spec.group)
 
 
@@ -459,8 +476,8 @@ RULES: dict[str, Rule] = {
     ),
     "converges_from_bad_start": Rule(
         "**\"S converges from disadvantageous initial conditions\"**: the converges rule on the half of S's "
-        "seeds (n // 2, ties by seed) whose *first training evaluation* succeeds least: the recorded state "
-        "nearest the initial policy.",
+        "seeds (n // 2, ties by seed) whose *initial policy* (the step-0 networks, rebuilt from the seed and "
+        "evaluated by `kuka_mjx.evaluate --initial` into initial.json) scores least.",
         lambda s: f"{s.a[0]}{_g(s)}'s worst-starting seeds converge",
         _bad_start,
         curves=True,
@@ -541,7 +558,7 @@ CLAIMS: list[Claim] = [
     Claim(
         "C11",
         "OF15 (a small fixed actuation error on half the robots) converges even when the initial conditions are "
-        "disadvantageous: its seeds whose first evaluation is worst converge.",
+        "disadvantageous: its seeds whose initial policy is worst converge.",
         (_p("converges_from_bad_start", "OF15"),),
     ),
     Claim(

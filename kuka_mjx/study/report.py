@@ -153,6 +153,7 @@ class RunData:
     metrics: dict[str, np.ndarray]
     magnitudes: str = "paper"  # the magnitude set (TrainConfig.magnitudes; "paper" before it existed)
     recorded: bool = True  # False: known only from evaluations.json (no config.json, no curves)
+    initial: dict | None = None  # its step-0 networks' evaluation (initial.json), where there is one
 
     @property
     def steps(self) -> np.ndarray:
@@ -168,6 +169,7 @@ class ReportError(Exception):
 
 
 EVALUATIONS = "evaluations.json"  # kuka_mjx.evaluate --json output, optional
+INITIAL = claims.INITIAL_FILE  # kuka_mjx.evaluate --initial --json output, optional (claim C11)
 
 
 def _magnitudes(run_dir: Path, config: TrainConfig) -> str:
@@ -192,7 +194,8 @@ def _set_matters(config: TrainConfig) -> bool:
 
 
 def load_runs(results: Path) -> list[RunData]:
-    """Every run directory under `results` (any directory with config.json and metrics.csv)."""
+    """Every run directory under `results` (any directory with config.json and metrics.csv), each
+    with its step-0 evaluation where `results`/initial.json has one."""
     runs = []
     for d in sorted(p for p in results.iterdir() if p.is_dir()):
         if not ((d / "config.json").is_file() and (d / "metrics.csv").is_file()):
@@ -217,11 +220,12 @@ def load_runs(results: Path) -> list[RunData]:
             raise ReportError(f"{d / 'metrics.csv'} has no rows, but the run is complete (final.json)")
         complete = run_io.is_complete(d) or (len(steps) > 0 and steps[-1] >= config.total_steps)
         runs.append(RunData(d.name, config, complete, metrics, _magnitudes(d, config)))
+    attach_initial(results, runs)
     return runs
 
 
-def _read_evaluations(results: Path) -> list[dict]:
-    path = results / EVALUATIONS
+def _read_evaluations(results: Path, name: str = EVALUATIONS) -> list[dict]:
+    path = results / name
     if not path.is_file():
         return []
     try:
@@ -242,6 +246,17 @@ def load_evaluations(results: Path, runs: Sequence[RunData]) -> dict[str, dict]:
     final = {r.name: int(r.steps[-1]) for r in runs if r.complete and r.has_curves}
     final |= {r.name: int(by_name[r.name]["env_steps"]) for r in runs if not r.recorded and r.name in by_name}
     return {n: r for n, r in by_name.items() if final.get(n) == int(r["env_steps"])}
+
+
+def attach_initial(results: Path, runs: Sequence[RunData]) -> None:
+    """Give each run its step-0 evaluation from initial.json (rows of `kuka_mjx.evaluate --initial`)."""
+    rows = {Path(r["run"]).name: r for r in _read_evaluations(results, INITIAL)}
+    for name, row in rows.items():
+        if int(row["env_steps"]) != 0:
+            raise ReportError(f"{results / INITIAL}: row {name} is at {int(row['env_steps']):,} steps, not 0 "
+                              "(written by kuka_mjx.evaluate without --initial?)")  # fmt: skip
+    for r in runs:
+        r.initial = rows.get(r.name)
 
 
 def runs_from_evaluations(results: Path) -> list[RunData]:
@@ -796,12 +811,13 @@ def _curves_table(study: Study) -> list[str]:
         "first evaluation with `all_success` >= 0.9 (mean over the seeds that got there). Instability over the "
         f"last {LAST_FRACTION:.0%} of the evaluations: the raw std; the *noise floor*, the std that the binomial "
         "noise of an evaluation's episodes alone gives (mean over seeds); the share of the raw variance that "
-        "floor explains; and the instability *above the floor* that the claims test. First evaluation: the "
-        f"initial-condition measure. Intervals: {stats.MEAN.caption()}.",
+        "floor explains; and the instability *above the floor* that the claims test. First evaluation: mean "
+        "(and min) success at the first training evaluation; initial score: mean (min to max) score of the "
+        f"step-0 policies from {INITIAL}, the measure claim C11 ranks seeds by. Intervals: {stats.MEAN.caption()}.",
         "",
         "| scenario | seeds | steps to 90 % | raw std | noise floor | floor / raw variance | above the floor "
-        "| first evaluation | plateaued seeds |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| first evaluation | initial score | plateaued seeds |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for n, s in curved.items():
         raw, floor = parts[n]["raw"], parts[n]["floor"]
@@ -809,11 +825,15 @@ def _curves_table(study: Study) -> list[str]:
         k = claims.window(len(s.runs[0].steps))
         share = float(np.mean(floor**2)) / max(float(np.mean(raw**2)) * k / (k - 1), 1e-12)
         first = claims.first_eval(s)
+        initial = claims.initial_eval(s)
+        init_text = "—"
+        if initial is not None:
+            init_text = f"{np.mean(initial):.0f} ({np.min(initial):.0f} to {np.max(initial):.0f})"
         flat = claims.plateaued(s)
         out.append(
             f"| {n} | {s.n} | {_to_90(s)} | {est[(n, 'raw')]['mean'].text('.3f')} | {np.mean(floor):.3f} "
             f"| {share:.0%} | {est[(n, 'excess')]['mean'].text('.3f')} | {np.mean(first):.2f} "
-            f"(min {np.min(first):.2f}) | {int(flat.sum())}/{s.n} |"
+            f"(min {np.min(first):.2f}) | {init_text} | {int(flat.sum())}/{s.n} |"
         )
     return out
 

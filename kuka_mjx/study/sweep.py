@@ -55,8 +55,9 @@ from kuka_mjx.runs.rundir import (
 
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
 # What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
-# kuka_mjx.evaluate --json DIR/evaluations.json); anything else makes a directory "not a sweep".
-REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json)$")
+# kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json); anything else makes a
+# directory "not a sweep".
+REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json|initial\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
