@@ -1,4 +1,6 @@
-"""Command-line helpers shared by train.py, sweeps/ and the kuka_mjx tools."""
+"""Command-line helpers shared by train.py, sweeps/ and the kuka_mjx tools: parsers of numbers and
+names. Nothing here imports MuJoCo (rollout chooses its GL backend first); the options of a
+training run are runs/options.py's."""
 
 from __future__ import annotations
 
@@ -6,8 +8,9 @@ import argparse
 import math
 import re
 from collections.abc import Callable
-from typing import Any, NoReturn
+from typing import NoReturn
 
+from kuka_mjx import perturbations as pert
 from kuka_mjx import validate
 
 
@@ -83,8 +86,6 @@ STEP_OPTIONS = ("--steps", "--eval-every")
 def magnitude(text: str) -> float:
     """An argparse type: a perturbation magnitude in [0, the largest any kind takes]; each kind's own
     bound (1 m for the paper's kinds, MAX_DELAY steps for a delay, ...) is checked with the scenario."""
-    from kuka_mjx import perturbations as pert
-
     value = number(text)
     if not 0 <= value <= pert.MAX_ANY_MAGNITUDE:
         raise argparse.ArgumentTypeError(
@@ -94,66 +95,3 @@ def magnitude(text: str) -> float:
 
 
 magnitude.__name__ = number.__name__ = "number"
-
-
-def config_from_options(args: argparse.Namespace, fields: dict[str, str], preset: str | None) -> Any:
-    """A TrainConfig from `preset` and the options that were given (None = not given).
-
-    `fields` maps option names to TrainConfig's flat field names; given options beat the preset.
-    """
-    from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
-
-    given = {field: getattr(args, opt) for opt, field in fields.items() if getattr(args, opt) is not None}
-    return TrainConfig.of(**{**PRESETS[preset or DEFAULT_PRESET], **given})
-
-
-def add_magnitudes_option(parser: argparse.ArgumentParser) -> None:
-    """--magnitudes: the named set of default magnitudes (None = not given: the preset's, "paper")."""
-    from kuka_mjx import perturbations as pert
-
-    sets = "; ".join(f"{s.name}: {s.description}" for s in pert.MAGNITUDE_SETS.values())
-    parser.add_argument(
-        "--magnitudes",
-        choices=sorted(pert.MAGNITUDE_SETS),
-        help=f"default magnitudes of the paper's scenarios ({sets}) (default {pert.DEFAULT_MAGNITUDES})",
-    )
-
-
-def add_arm_options(parser: argparse.ArgumentParser) -> None:
-    """--arm and --joint-speed: which arm model moves the joints, and how fast (None = not given)."""
-    from kuka_mjx.envs.reach import ARM_MODELS
-
-    parser.add_argument(
-        "--arm",
-        choices=ARM_MODELS,
-        help="kinematic: joints follow the original's PyBullet position control; dynamic: MuJoCo position "
-        "servos (default kinematic)",
-    )
-    parser.add_argument(
-        "--joint-speed",
-        type=joint_speed,
-        metavar="{original,rated}",
-        help="joint speed caps: the original's 0.35 rad/s, or the LBR iiwa 14's rated speeds (default original)",
-    )
-
-
-def add_observation_option(parser: argparse.ArgumentParser) -> None:
-    """--observation: the paper's 9 sensed values, or those with the last action and displacement."""
-    from kuka_mjx.envs.reach import OBSERVATIONS
-
-    parser.add_argument(
-        "--observation",
-        choices=OBSERVATIONS,
-        help="paper: the original's 9 observations; history: + the last action sent and the sensed gripper "
-        "displacement since the step before, so a robot can infer its own error; oracle: + its true mean "
-        "command and sensing errors (privileged: an upper bound) (default paper)",
-    )
-
-
-def joint_speed(text: str) -> tuple[float, ...]:
-    """argparse type: a named set of joint speed caps (envs.reach.JOINT_SPEEDS) as its rad/s values."""
-    from kuka_mjx.envs.reach import JOINT_SPEEDS
-
-    if text not in JOINT_SPEEDS:
-        raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(JOINT_SPEEDS)})")
-    return JOINT_SPEEDS[text]

@@ -44,6 +44,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from kuka_mjx import validate
+
 DEFAULT_MAGNITUDE = 0.005
 DEFAULT_ROBOTS = 30
 COMMAND_SIZE = 3  # the commanded Cartesian displacement: x, y, z
@@ -61,6 +63,11 @@ MAX_ANY_MAGNITUDE = float(MAX_DELAY)  # the largest magnitude any kind takes (a 
 
 Channel = Literal["observation", "command", "encoder", "gain", "base", "observation delay", "command delay"]
 
+
+
+def magnitude_text(m: float) -> str:
+    """A magnitude as a name fragment: positional, shortest round-trip digits (0.00025, 2), never 2.5e-04."""
+    return np.format_float_positional(float(m), trim="-")
 
 @dataclasses.dataclass(frozen=True)
 class Kind:
@@ -101,7 +108,7 @@ KIND_TABLE: tuple[Kind, ...] = (
 )  # fmt: skip
 KINDS: tuple[str, ...] = tuple(k.name for k in KIND_TABLE)
 PAPER_KINDS: tuple[str, ...] = tuple(k.name for k in KIND_TABLE if k.paper)
-_BY_NAME = {k.name: k for k in KIND_TABLE}
+KIND_BY_NAME = {k.name: k for k in KIND_TABLE}
 CLEAN = "clean"
 # Each channel's fields in Perturbation: `<prefix>_offset`, `<prefix>_noise_low`, `<prefix>_noise_high`
 # (the base has an offset only); a delay channel's field is `<prefix>` itself, control steps.
@@ -215,9 +222,9 @@ def make(kind: str, magnitude: float, obs_size: int) -> Perturbation:
 
     A delay kind's magnitude is rounded to whole control steps (`scenario` refuses fractions).
     """
-    if kind not in _BY_NAME:
+    if kind not in KIND_BY_NAME:
         raise ValueError(f"unknown perturbation kind {kind!r}; expected one of {', '.join(KINDS)}")
-    row = _BY_NAME[kind]
+    row = KIND_BY_NAME[kind]
     prefix = CHANNELS[row.channel]
     if row.channel in DELAY_CHANNELS:
         values = {prefix: np.asarray(round(float(magnitude)), np.int32)}
@@ -328,7 +335,7 @@ class Scenario:
             f"{'robot':>5}  {'kind':<6} {'magnitude':>9}  effect",
         ]
         for i, (k, t) in enumerate(zip(self.kinds, self.terms)):
-            effect = "; ".join(_BY_NAME[kind].describe(m) for kind, m in t) or "-"
+            effect = "; ".join(KIND_BY_NAME[kind].describe(m) for kind, m in t) or "-"
             magnitude = "+".join(f"{m:.4f}" for _, m in t) or f"{0.0:.4f}"
             lines.append(f"{i:>5}  {k:<6} {magnitude:>9}  {effect}")
         return "\n".join(lines)
@@ -354,8 +361,6 @@ def _unknown(name: str) -> ValueError:
 
 
 def _check_magnitude(kind: Kind, magnitude: float) -> float:
-    from kuka_mjx import validate
-
     validate.real("magnitude", magnitude, 0.0, kind.limit)
     if kind.unit == "steps" and magnitude != int(magnitude):
         raise ValueError(f"magnitude of {kind.name} is a whole number of control steps, got {magnitude!r}")
@@ -382,8 +387,6 @@ def scenario(
     unit); otherwise each kind takes its default from the `magnitudes` set (MAGNITUDE_SETS), and
     the -large and -multi scenarios theirs: 0.015, and linspace over the set's range.
     """
-    from kuka_mjx import validate
-
     validate.name("scenario", name)
     validate.whole("robots", robots, 1, validate.MAX_ROBOTS)
     if magnitudes not in MAGNITUDE_SETS:
@@ -396,7 +399,7 @@ def scenario(
             match = _TERM.fullmatch(part)
             if not match or suffix not in ("", "large", "multi") or (suffix and name not in SCENARIO_NAMES):
                 raise _unknown(name)
-            terms.append((_BY_NAME[match.group(1)], int(match.group(2))))
+            terms.append((KIND_BY_NAME[match.group(1)], int(match.group(2))))
         kinds = [k.name for k, _ in terms]
         if len(set(kinds)) != len(kinds):
             raise ValueError(f"scenario {name} names a kind twice; give each kind one term")

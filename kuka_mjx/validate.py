@@ -1,5 +1,7 @@
-"""The one validation layer every entry point goes through (train, sweeps, evaluate, rollout,
+"""The bottom validation layer every entry point goes through (train, sweeps, evaluate, rollout,
 export, bench, the Gymnasium env): numbers finite and within sane bounds, names ASCII and exact.
+It imports nothing of the project: a config checks itself with these (TrainConfig.check,
+envs.reach.check_fields).
 
 Each bound says why it is what it is. They are far beyond any real study, and exist so that a
 typo (`--steps 1e30`, `--robots 1000000000000`) is a one-line error before any work instead of
@@ -14,10 +16,7 @@ import math
 import numbers
 import types
 import typing
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from kuka_mjx.runs.config import TrainConfig
+from typing import Any
 
 # 1e11 env steps: ~3 years at the ~1,000 env-steps/s of a 2-core CPU, ~12 days at 10^5/s on a
 # GPU; 25,000x the paper's 4e6. Also keeps every count well inside int64.
@@ -128,25 +127,3 @@ def check_types(fields: dict[str, Any], hints: dict[str, Any]) -> None:
         if not conforms(v, hints[k]):
             shown = repr(v) if len(repr(v)) <= 60 else repr(v)[:57] + "..."
             raise TypeError(f"field {k!r} is {shown}, expected {describe(hints[k])}")
-
-
-def check_task(fields: dict[str, Any]) -> None:
-    """Fields of a task config (ReachConfig's, by name) of their declared types, and its loop
-    counts bounded: a damaged policy.json must not make a rollout run for ever."""
-    from kuka_mjx.envs.reach import ReachConfig
-
-    check_types(fields, declared_types(ReachConfig))
-    whole("max_episode_steps", fields.get("max_episode_steps", 1), 1, MAX_EPISODE_STEPS)
-    whole("action_repeat", fields.get("action_repeat", 1), 1, MAX_ACTION_REPEAT)
-
-
-def check_config(config: TrainConfig) -> None:
-    """Every number and name of `config` the commands take, checked as the options are."""
-    for flag, (field, lo, hi) in CONFIG_BOUNDS.items():
-        whole(flag, config.get(field), lo, hi)
-    name("--scenario", config.scenario)
-    if config.magnitude is not None:  # each kind's own bound is the scenario's check, below
-        from kuka_mjx import perturbations as pert
-
-        real("--magnitude", config.magnitude, 0.0, pert.MAX_ANY_MAGNITUDE)
-    config.make_scenario()  # unknown scenario or magnitude set, more perturbed robots than robots

@@ -84,6 +84,7 @@ def exported_run(tmp_path_factory) -> ExportedRun:
 
     from kuka_mjx import runs as run_io
     from kuka_mjx.deploy import policy as policy_io
+    from kuka_mjx.runs import loop
     from kuka_mjx.runs.config import TrainConfig, make_algo
 
     # A full-scale output layer (not training's near-zero init), so that some of these
@@ -99,14 +100,7 @@ def exported_run(tmp_path_factory) -> ExportedRun:
     normalizer = running_statistics.update(normalizer, fake)
     path = tmp_path_factory.mktemp("run")
     (path / "config.json").write_text(json.dumps(run_io.config_to_json(config), indent=2) + "\n")
-    meta = {
-        "observation_size": algo.env.observation_size,
-        "action_size": algo.env.action_size,
-        "hidden_sizes": list(config.ppo.policy_hidden),
-        "activation": config.ppo.activation,
-        "env": dataclasses.asdict(algo.env.config),
-        "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": 0},
-    }
+    meta = loop.policy_meta(algo, config, env_steps=0)
     policy_io.export(path / "policy", params, normalizer, meta)
     return ExportedRun(path, algo, params, normalizer)
 

@@ -2,7 +2,9 @@
 # Installs what the test suite needs on a fresh Debian machine and runs it.
 # System: libosmesa6 for headless MuJoCo rendering. Python: a venv with the project and its
 # [test] extra: .venv for the machine's python3, .venv-X.Y for PYTHON=pythonX.Y (any of 3.11-3.13).
-# Extra pytest arguments pass through (e.g. -m "not slow", -n 0, a test file).
+# Extra pytest arguments pass through (e.g. -n 0, a test file). The tests marked slow (learning
+# signals, programs no other test shares, worker processes: pyproject.toml) are left out unless
+# --all or a -m of your own is given; CI runs them too (.ci/run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then
@@ -31,4 +33,12 @@ export MUJOCO_GL=osmesa PYOPENGL_PLATFORM=osmesa
 "$VENV/bin/python" -m ruff check kuka_mjx sweeps tests train.py
 # One worker per core, each test file on one worker so its module fixtures compile once;
 # pass -n 0 to run in one process.
-exec "$VENV/bin/python" -m pytest -q -n auto --dist loadfile "$@"
+ARGS=() MARK=(-m "not slow")
+for a in "$@"; do
+  case "$a" in
+    --all) MARK=() ;;
+    -m | -m*) MARK=(); ARGS+=("$a") ;;
+    *) ARGS+=("$a") ;;
+  esac
+done
+exec "$VENV/bin/python" -m pytest -q -n auto --dist loadfile "${MARK[@]}" "${ARGS[@]}"

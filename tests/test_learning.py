@@ -5,10 +5,13 @@ from __future__ import annotations
 import csv
 import math
 
+import pytest
+
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.metrics import LOSS_FIELDS
 
 
+@pytest.mark.slow  # a program of its own (constant rate, 20-step unroll): ~65 s to compile cold
 def test_constant_learning_rate_runs_and_reports_it(tmp_path):
     """adaptive_kl=False used to crash at the first evaluation (no learning_rate to write)."""
     config = run_io.TrainConfig.of(

@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = {
     "kuka-train", "kuka-sweep", "kuka-report", "kuka-transfer", "kuka-evaluate", "kuka-rollout", "kuka-export",
-    "kuka-bench",
+    "kuka-bench", "kuka-dose",
 }  # fmt: skip
 
 

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import jax
 import numpy as np
+import pytest
 
 from kuka_mjx.envs.reach import OBS_SIZE
 from kuka_mjx.runs.config import TrainConfig, make_algo
+
+pytestmark = pytest.mark.slow  # a program of its own (a 10-step unroll): ~25 s to compile cold
 
 # One update is 2 robots x 10 steps = 20 env steps = the whole budget.
 ANNEALED = TrainConfig.of(

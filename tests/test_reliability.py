@@ -29,7 +29,8 @@ from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs import loop, rundir, train
 from kuka_mjx.runs.checkpoint import verified_step
 from kuka_mjx.study import sweep
-from tests.conftest import TINY_ARGS
+from tests.conftest import TINY_ARGS, TINY_STEPS
+from tests.helpers import tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -93,6 +94,18 @@ class Killed(BaseException):
 
 
 # -- 1: metrics.csv on resume -----------------------------------------------------------------
+
+
+def test_resume_leaves_tensorboard_one_point_per_evaluation(tiny_run, resumable):
+    """A kill between a row and its checkpoint, and an events file cut off mid-write, once left
+    duplicate or unreadable TensorBoard points after the resume (issue 23)."""
+    events = sorted((resumable / "tb").glob("events.*"))
+    events[-1].write_bytes(events[-1].read_bytes()[:7])  # the newest one cut off mid-record
+    assert train.main(["--resume", str(resumable)]) == 0
+    scalars = tensorboard_scalars(resumable)
+    steps = [int(line.split(",")[0]) for line in (resumable / "metrics.csv").read_text().splitlines()[1:]]
+    assert [s for s, _ in scalars["all_success"]] == steps == TINY_STEPS
+    assert scalars == tensorboard_scalars(tiny_run[0])  # the uninterrupted run's points exactly
 
 
 def test_kill_during_resume_rewrite_keeps_metrics_and_resumes_identically(tiny_run, resumable, monkeypatch):

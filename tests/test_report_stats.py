@@ -262,9 +262,9 @@ def test_summary_numbers_on_a_known_curve(tmp_path):
     s = report.summarize(report.load_runs(tmp_path))["base"]
     assert s.steps_to_90 == [300_000]  # the third evaluation
     assert s.success()[0] == 1.0 and s.source == "training" and s.finals[0].episodes["all"] == 60
-    assert s.instability[0] == pytest.approx(0.2)  # std of the last 2 of 10 evaluations: [0.6, 1.0]
-    assert s.start[0] == pytest.approx(0.25)  # mean of the first 2: [0.0, 0.5]
-    assert bool(s.converged[0])
+    assert claims.instability(s)["raw"][0] == pytest.approx(0.2)  # std of the last 2 of 10 evaluations: [0.6, 1.0]
+    assert claims.first_eval(s)[0] == 0.0 and claims.initial_eval(s) is None  # no initial.json here
+    assert bool(claims.converged(s, 0.8)[0])
 
 
 # -- the report -----------------------------------------------------------------------------

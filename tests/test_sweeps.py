@@ -9,6 +9,7 @@ import contextlib
 import csv
 import dataclasses
 import io
+import json
 import math
 import shutil
 import subprocess
@@ -23,6 +24,7 @@ from kuka_mjx.runs.metrics import LOSS_FIELDS
 from kuka_mjx.study import report, sweep
 from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY, TINY_STEPS
+from tests.helpers import tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY_SWEEP_ARGS = [
@@ -134,24 +136,12 @@ def test_sweep_writes_every_run_in_train_layout_with_progress(tiny_sweep):
     assert "runs done 4/4" in stdout and "env-steps/s" in stdout and "ETA" in stdout
 
 
-def _tensorboard_scalars(run: Path) -> dict[str, list[float]]:
-    """Every scalar in a run's TensorBoard events, by tag (records: u64 length, u32 crc, data, u32 crc)."""
-    from tensorboardX.proto import event_pb2
-
-    scalars: dict[str, list[float]] = {}
-    for f in sorted((run / "tb").rglob("events.*")):
-        data, i = f.read_bytes(), 0
-        while i < len(data):
-            n = int.from_bytes(data[i : i + 8], "little")
-            for v in event_pb2.Event.FromString(data[i + 12 : i + 12 + n]).summary.value:
-                scalars.setdefault(v.tag, []).append(v.simple_value)
-            i += 16 + n
-    return scalars
-
-
 def test_tensorboard_has_every_evaluation_and_no_empty_group(tiny_sweep):
     out, _ = tiny_sweep
-    base, perturbed = _tensorboard_scalars(out / "base-s0"), _tensorboard_scalars(out / "OF2-s0")
+    base, perturbed = (
+        {tag: [v for _, v in points] for tag, points in tensorboard_scalars(out / name).items()}
+        for name in ("base-s0", "OF2-s0")
+    )
     assert not [t for t in base if t.startswith("perturbed_")]  # base has no perturbed robots: nan, left out
     assert set(base) == {t for t in perturbed if not t.startswith("perturbed_")}
     assert "perturbed_success" in perturbed and "clean_success" in base
@@ -296,6 +286,79 @@ def test_ray_backend_gathers_results_into_the_sweep_dir(local_ray, one_by_one, t
         assert (out / name / "metrics.csv").read_text() == (one_by_one / name / "metrics.csv").read_text()
     code, stdout, _ = cli([*argv, "--backend", "ray"])
     assert code == 0 and "nothing to train" in stdout
+
+
+# -- the dose-response grid -----------------------------------------------------------------
+
+
+def test_grid_spec_builds_geometric_magnitudes_for_each_count():
+    grid = sweep.parse_grid("OF:0.00025..0.005x5; IF:0.001,0.01", [5, 15, 30], 30)
+    of5 = [m for s, m in grid if s == "OF5"]
+    assert of5 == [0.00025, 0.0005287, 0.001118, 0.002364, 0.005]  # x 2.115 each, 4 significant digits
+    assert [s for s, _ in grid[:15:5]] == ["OF5", "OF15", "OF30"] and len(grid) == 3 * 5 + 3 * 2
+    runs = sweep.plan(tiny("base", 0), grid[:1], [3], Path("out"))
+    assert runs[0].name == "OF5-m0.00025-s3" and runs[0].config.magnitude == 0.00025
+    assert sweep.RUN_DIR.match("OF5-m0.00025-s3")["magnitude"] == "0.00025"
+    assert sweep.RUN_DIR.match("OF25-multi-s0")["scenario"] == "OF25-multi"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--magnitudes-grid", "XX:0.1..1x3"], "KIND one of"),
+        (["--magnitudes-grid", "OF:0.01..0.001x3"], "0 < LO < HI"),
+        (["--magnitudes-grid", "OF:0.001..0.01x1"], "2 <= N"),
+        (["--magnitudes-grid", "OF:nan"], "finite"),
+        (["--magnitudes-grid", "OF:5"], "magnitude"),  # 5 m: beyond the kind's limit
+        (["--magnitudes-grid", "OF:0.001,0.001"], "repeats"),
+        (["--magnitudes-grid", "OF:0.001", "--counts", "31"], "--counts"),
+        (["--magnitudes-grid", "OF:0.001", "--counts", "five"], "--counts"),
+    ],
+)
+def test_bad_grid_is_one_line_exit_2(tmp_path, argv, message):
+    code, _, err = cli([*argv, "--seeds", "0", "--out", str(tmp_path / "out")])
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_grid_runs_train_at_their_magnitude_in_one_program(tiny_sweep, tiny_run, tmp_path):
+    """IF2 at the default 5 mm, named by its magnitude, is the plain IF2 run; at 2 cm it differs. The four
+    runs share one program with the tiny sweep (magnitude is data): nothing new is compiled."""
+    out = tmp_path / "grid"
+    argv = ["--magnitudes-grid", "IF:0.005,0.02", "--counts", "2", "--seeds", "0,1", *TINY_SWEEP_ARGS]
+    code, stdout, stderr = cli([*argv, "--out", str(out)])
+    assert code == 0, stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["IF2-m0.005-s0", "IF2-m0.005-s1", "IF2-m0.02-s0", "IF2-m0.02-s1"]
+    assert "1 group(s) of <= 4 runs" in stdout
+    assert run_io.config_from_json(out / "IF2-m0.02-s0").magnitude == 0.02
+    assert_same_metrics(out / "IF2-m0.005-s0", tiny_run[0])
+    assert read_rows(out / "IF2-m0.02-s0") != read_rows(out / "IF2-m0.005-s0")
+    sums = report.summarize(report.load_runs(out))
+    assert list(sums) == ["IF2-m0.005", "IF2-m0.02"] and sums["IF2-m0.02"].seeds == [0, 1]
+    code, stdout, _ = cli([*argv, "--out", str(out)])  # resumes like any sweep
+    assert code == 0 and "4 already complete (skipped)" in stdout
+
+    # the dose evaluation: each run on clean robots and on robots all under its own error
+    from kuka_mjx.study import dose
+
+    for name in ("base-s0", "base-s1"):
+        shutil.copytree(tiny_sweep[0] / name, out / name)
+    dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)  # the limit: tests/test_scripted.py
+    rows = {r["run"]: r for r in json.loads((out / dose.DOSE_FILE).read_text())}
+    assert sorted(rows) == sorted(["base-s0", "base-s1", *names])
+    assert rows["IF2-m0.02-s0"]["perturbed"]["episodes"] == 4 and "perturbed" not in rows["base-s0"]
+    before = (out / dose.DOSE_FILE).read_text()
+    dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)  # nothing left to evaluate: the file stays
+    assert (out / dose.DOSE_FILE).read_text() == before
+    assert "| 2 | perturbed |" in dose.render(out, reps=200, figures=False)
+
+
+def test_groups_never_mix_static_configs():
+    a = [sweep.Run(tiny("base", k), Path(f"a{k}")) for k in range(3)]
+    b = [sweep.Run(dataclasses.replace(tiny("base", k), robots=2), Path(f"b{k}")) for k in range(2)]
+    groups = sweep.make_groups([a[0], b[0], a[1], b[1], a[2]], batch=2)
+    assert [[r.path.name for r in g] for g in groups] == [["a0", "a1"], ["a2"], ["b0", "b1"]]
 
 
 # -- the processes backend ------------------------------------------------------------------

@@ -197,3 +197,25 @@ def test_presets_apply_and_options_beat_them(preset):
     given = train.build_config(train.parse_args(["--preset", preset, "--steps", "1e5"]))
     assert given.total_steps == 100_000
     assert train.build_config(train.parse_args([])) == train.build_config(train.parse_args(["--preset", "default"]))
+
+
+def test_resume_of_a_complete_run_without_its_policy_exports_it_again(tiny_run, tmp_path, capsys):
+    """Once `--resume` said "nothing to do" and left the run without a policy (issue 23)."""
+    import shutil
+
+    from kuka_mjx.deploy import policy as policy_io
+
+    src, _ = tiny_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    shutil.rmtree(run / "policy")
+    assert train.main(["--resume", str(run)]) == 0
+    assert "exporting it again" in capsys.readouterr().out
+    import numpy as np
+
+    assert policy_io.load(run).meta == policy_io.load(src).meta
+    with np.load(run / "policy" / "weights.npz") as a, np.load(src / "policy" / "weights.npz") as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in b.files:  # the same final state as the run exported: the same weights
+            np.testing.assert_array_equal(a[k], b[k])
+    assert train.main(["--resume", str(run)]) == 0 and "nothing to do" in capsys.readouterr().out

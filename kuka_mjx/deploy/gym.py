@@ -26,7 +26,7 @@ default_gl_backend()  # before mujoco's first import binds a GL backend: rgb_arr
 from kuka_mjx import perturbations as pert  # noqa: E402
 from kuka_mjx import validate  # noqa: E402
 from kuka_mjx.envs.mujoco_reach import MujocoReach  # noqa: E402
-from kuka_mjx.envs.reach import ReachConfig  # noqa: E402
+from kuka_mjx.envs.reach import ReachConfig, check_fields  # noqa: E402
 
 ENV_ID = "KukaReach-v0"
 
@@ -53,7 +53,7 @@ class KukaReachEnv(gymnasium.Env):
         if config is not None and not isinstance(config, ReachConfig):
             raise TypeError(f"config must be a ReachConfig, got {type(config).__name__}")
         if config is not None:
-            validate.check_task(dataclasses.asdict(config))
+            check_fields(dataclasses.asdict(config))
         robots = validate.whole("robots", robots, 1, validate.MAX_ROBOTS)
         validate.whole("robot", robot, 0, robots - 1)
         width = validate.whole("width", width, 1, validate.MAX_FRAME)

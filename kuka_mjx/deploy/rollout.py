@@ -31,8 +31,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from kuka_mjx import cli, stop, validate
+from kuka_mjx import perturbations as pert
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.deploy.render import CAMERAS, RenderError, camera, import_simulator, make_renderer, render_frame
+from kuka_mjx.runs.rundir import replace_atomic  # light: it imports nothing of MuJoCo
 
 if TYPE_CHECKING:
     import mujoco
@@ -62,8 +64,6 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
             raise TypeError("its 'config' is not an object")
         # The settings a rollout takes from the run, checked as the options are (each kind's own
         # magnitude bound, and the set's name, are the scenario's checks in `run`).
-        from kuka_mjx import perturbations as pert
-
         for key in ("scenario", "magnitudes"):
             if key in config:
                 validate.name(key, config[key])
@@ -78,7 +78,7 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
 
 def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachConfig:
     """The task the policy was trained on (policy.json "env"), checked against the policy's sizes."""
-    from kuka_mjx.envs.reach import ACTION_MODES, OBSERVATIONS, ReachConfig
+    from kuka_mjx.envs.reach import ACTION_MODES, OBSERVATIONS, ReachConfig, check_fields
 
     # config.json nests the task's config under "env" (flat before issue 15)
     run_env = run_config.get("env") if isinstance(run_config.get("env"), dict) else run_config
@@ -88,7 +88,7 @@ def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachCo
     names = {f.name for f in dataclasses.fields(ReachConfig)}
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in env.items() if k in names}
     try:
-        validate.check_task(fields)
+        check_fields(fields)
         config = ReachConfig(**fields)
     except (TypeError, ValueError) as e:
         raise RolloutError(f"policy.json 'env' is not a task config ({e}); re-export the policy") from e
@@ -269,8 +269,6 @@ def run(args: argparse.Namespace) -> list[list[Episode]]:
     if args.video is not None:
         check_video_path(args.video)
     _, mujoco_reach = import_simulator()
-    from kuka_mjx import perturbations as pert
-
     config = task_config(policy, run_config)
     if args.max_steps is not None:
         config = dataclasses.replace(config, max_episode_steps=args.max_steps)
@@ -316,8 +314,6 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> None:
     """An H.264 mp4 through the ffmpeg binary imageio-ffmpeg ships."""
     import imageio_ffmpeg
     import mediapy
-
-    from kuka_mjx.runs.rundir import replace_atomic  # here: at the top it would import MuJoCo before its GL checks
 
     mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
     try:  # encoded next to `path`, then renamed over it: a full disk leaves no 0-byte video

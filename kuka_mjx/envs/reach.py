@@ -46,6 +46,7 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx import validate
 from kuka_mjx.envs import ik
 
 ActionMode = Literal["full", "xy-descend"]
@@ -125,6 +126,14 @@ class ReachConfig:
 
 def default_config() -> ReachConfig:
     return ReachConfig()
+
+
+def check_fields(fields: dict[str, Any]) -> None:
+    """Fields of a ReachConfig (by name, e.g. read from a policy.json) of their declared types, and
+    its loop counts bounded: a damaged file must not make a rollout run for ever."""
+    validate.check_types(fields, validate.declared_types(ReachConfig))
+    validate.whole("max_episode_steps", fields.get("max_episode_steps", 1), 1, validate.MAX_EPISODE_STEPS)
+    validate.whole("action_repeat", fields.get("action_repeat", 1), 1, validate.MAX_ACTION_REPEAT)
 
 
 class ReachEnv(Env):

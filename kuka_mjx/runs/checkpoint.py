@@ -27,9 +27,7 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
-from kuka_mjx import validate
-from kuka_mjx.agents.ppo.networks import ACTIVATIONS
-from kuka_mjx.agents.ppo.train import GROUP_WEIGHTINGS, PPO, TrainState
+from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 from kuka_mjx.runs.rundir import write_atomic
 
@@ -47,15 +45,7 @@ def load_config(run_dir: Path) -> TrainConfig:
         raise RunError(f"{run_dir} is not a run directory (no config.json)")
     try:
         config = config_from_json(run_dir)
-        validate.check_config(config)  # the bounds every option has: robots=10**12 would not fit in memory
-        choices_of = {
-            "activation": ACTIVATIONS,
-            "advantage_normalization": ("batch", "robot"),
-            "group_weighting": GROUP_WEIGHTINGS,
-        }
-        for field, choices in choices_of.items():
-            if config.get(field) not in choices:  # as networks / PPO.__init__ require
-                raise ValueError(f"field {field!r} is {config.get(field)!r}, expected one of {', '.join(choices)}")
+        config.check()  # types, choices and the bounds every option has: robots=10**12 would not fit in memory
     except (OSError, ValueError, TypeError, KeyError) as e:  # ValueError covers bad JSON and bad UTF-8
         raise RunError(f"{run_dir / 'config.json'} is corrupt ({e}); it cannot be resumed or evaluated") from e
     return config

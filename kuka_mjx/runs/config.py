@@ -12,15 +12,14 @@ import platform
 import re
 import subprocess
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from kuka_mjx import envs, validate
 from kuka_mjx import perturbations as pert
-from kuka_mjx import validate
 from kuka_mjx.agents.ppo.config import PPOConfig
-from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig
-
-if TYPE_CHECKING:
-    from kuka_mjx.agents.ppo.train import PPO
+from kuka_mjx.agents.ppo.train import PPO
+from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig, check_fields
+from kuka_mjx.runs.rundir import RunError  # noqa: F401 (re-exported: the runs' one error type)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,6 +88,19 @@ class TrainConfig:
     def make_scenario(self) -> pert.Scenario:
         return pert.scenario(self.scenario, self.robots, self.magnitude, self.magnitudes)
 
+    def check(self) -> None:
+        """Every field of its declared type, every number and name the commands take within its bound
+        (validate.CONFIG_BOUNDS), the task's and the agent's own checks; ValueError or TypeError."""
+        for flag, (field, lo, hi) in validate.CONFIG_BOUNDS.items():  # first: their messages name the option
+            validate.whole(flag, self.get(field), lo, hi)
+        validate.check_types(self.flat(), field_types())
+        check_fields(dataclasses.asdict(self.env))
+        self.ppo.check()
+        validate.name("--scenario", self.scenario)
+        if self.magnitude is not None:  # each kind's own bound is the scenario's check, below
+            validate.real("--magnitude", self.magnitude, 0.0, pert.MAX_ANY_MAGNITUDE)
+        self.make_scenario()  # unknown scenario or magnitude set, more perturbed robots than robots
+
     def static_key(self) -> TrainConfig:
         """What must agree for runs to share one compiled program: all but seed and scenario (its
         perturbations, magnitudes included, are data)."""
@@ -109,9 +121,6 @@ assert len(_PART) == len(_TOP) + len(dataclasses.fields(ReachConfig)) + len(data
 
 def make_algo(config: TrainConfig) -> PPO:
     """The algorithm of `config`: PPO on the reach task (envs.make), evaluating config.eval_episodes."""
-    from kuka_mjx import envs
-    from kuka_mjx.agents.ppo.train import PPO
-
     return PPO(config.ppo, envs.make("reach", config.env), config.eval_episodes, config.total_steps)
 
 
@@ -149,10 +158,6 @@ DEFAULT_PRESET = "default"
 
 
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax", "optax", "orbax-checkpoint", "numpy")
-
-
-class RunError(Exception):
-    """A run directory that cannot be used as asked (exists, no checkpoint, mismatch)."""
 
 
 def default_out_dir(config: TrainConfig, root: Path = Path("runs")) -> Path:
@@ -214,12 +219,12 @@ def config_from_json(path: Path) -> TrainConfig:
         raise TypeError("its 'env' or 'ppo' is not an object")
     flat = {k: v for part in parts for k, v in part.items() if k in _PART}
     fields = {k: tuple(v) if isinstance(v, list) else v for k, v in flat.items()}
-    validate.check_types(fields, _field_types())
+    validate.check_types(fields, field_types())
     return TrainConfig.of(**fields)
 
 
 @functools.cache
-def _field_types() -> dict[str, Any]:
+def field_types() -> dict[str, Any]:
     """Each flat field's declared type (Literal choices included)."""
     hints = validate.declared_types(TrainConfig, ReachConfig, PPOConfig)
     return {name: hints[name] for name in _PART}

@@ -22,15 +22,25 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kuka_mjx import validate
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.deploy import policy as policy_io
-from kuka_mjx.runs.checkpoint import index, manager, restore_newest, save, saveable, verified_step, write_digest
+from kuka_mjx.runs.checkpoint import (
+    index,
+    load_resumable,
+    manager,
+    restore_latest,
+    restore_newest,
+    save,
+    saveable,
+    verified_step,
+    write_digest,
+)
 from kuka_mjx.runs.config import RunError, TrainConfig, is_complete, make_algo
 from kuka_mjx.runs.metrics import RunFiles, last_wall, to_row
 from kuka_mjx.runs.plots import plot_curves
@@ -83,7 +93,7 @@ def train_runs(
     if len({c.static_key() for c in configs}) != 1:
         raise ValueError("runs batched together must differ only in scenario, magnitude and seed")
     for c in configs:
-        validate.check_config(c)
+        c.check()
     # Held to the end: a second process on one of these directories stops with a RunError naming this one.
     with lock_runs([Path(d) for d in run_dirs]), STOP:
         STOP.log = log
@@ -174,19 +184,7 @@ def _train_locked(
     checkpoint(ts)
     finals = []
     for i, r in enumerate(runs):
-        single = index(ts, i)
-        meta = {
-            "observation_size": algo.env.observation_size,
-            "action_size": algo.env.action_size,
-            "hidden_sizes": list(cfg.ppo.policy_hidden),
-            "activation": cfg.ppo.activation,
-            "env": dataclasses.asdict(algo.env.config),
-            "trained_on": {"scenario": r.config.scenario, "seed": r.config.seed, "env_steps": int(single.env_steps)},
-        }
-        with naming(r.path / "policy"):
-            policy_io.export(
-                r.path / "policy", jax.device_get(single.params.policy), jax.device_get(single.normalizer), meta
-            )
+        export_policy(r.path, algo, r.config, index(ts, i))
         with naming(r.path / "curves.png"):
             plot_curves(r.path)
         final = {k: float(v) for k, v in r.rows[-1].items()}
@@ -194,6 +192,34 @@ def _train_locked(
         write_atomic(r.path / "final.json", json.dumps(final, indent=2) + "\n")
         finals.append(final)
     return finals
+
+
+def policy_meta(algo: PPO, config: TrainConfig, env_steps: int) -> dict[str, Any]:
+    """policy.json's metadata: the network's shape, the task it was trained on, and by what."""
+    return {
+        "observation_size": algo.env.observation_size,
+        "action_size": algo.env.action_size,
+        "hidden_sizes": list(config.ppo.policy_hidden),
+        "activation": config.ppo.activation,
+        "env": dataclasses.asdict(algo.env.config),
+        "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": env_steps},
+    }
+
+
+def export_policy(run_dir: Path, algo: PPO, config: TrainConfig, state: TrainState) -> None:
+    """Write run_dir/policy from one run's state: what rollout, export and the Gymnasium env load."""
+    meta = policy_meta(algo, config, int(state.env_steps))
+    params, normalizer = jax.device_get((state.params.policy, state.normalizer))
+    with naming(run_dir / "policy"):
+        policy_io.export(run_dir / "policy", params, normalizer, meta)
+
+
+def reexport_policy(run_dir: Path) -> Path:
+    """A complete run's policy/ written again from its newest verified checkpoint (after it was deleted)."""
+    config = load_resumable(run_dir)
+    algo = make_algo(config)
+    export_policy(run_dir, algo, config, restore_latest(run_dir, algo, config))
+    return run_dir / "policy"
 
 
 def _finite_runs(ts: TrainState) -> np.ndarray:

@@ -66,6 +66,19 @@ class RunFiles:
             write_atomic(self.path / name, _csv_text(fields, rows))
             if name == "metrics.csv":
                 self.rows = rows
+        self._rebuild_tensorboard()
+
+    def _rebuild_tensorboard(self) -> None:
+        """tb/ written again from metrics.csv's kept rows: the interrupted process may have left events
+        past the checkpoint (duplicates once resumed) or a file cut off mid-write. One file per row,
+        as `append` writes them; metrics.csv is the record, tb/ a view of it."""
+        tb = self.path / "tb"
+        with naming(tb):
+            for f in tb.glob("events.out.tfevents.*") if tb.is_dir() else []:
+                f.unlink()
+            skip = {g for g, n in group_sizes(self.config).items() if n == 0}
+            for row in self.rows:
+                _tensorboard(self.path, row, skip)
 
     def reconcile(self, resume_steps: int) -> dict[str, tuple[list[str], list[dict[str, str]]]]:
         """Each CSV's header and the rows the checkpoint at `resume_steps` accounts for; writes nothing.

@@ -21,7 +21,9 @@ from pathlib import Path
 
 import filelock
 
-from kuka_mjx.runs.config import RunError
+
+class RunError(Exception):
+    """A run directory that cannot be used as asked (exists, no checkpoint, mismatch)."""
 
 LOCK_NAME = ".lock"
 # Written by sweeps.run into each run directory it creates: only such a directory may be cleared.

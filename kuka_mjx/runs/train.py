@@ -16,74 +16,51 @@ import contextlib
 import sys
 from pathlib import Path
 
-from kuka_mjx import cli, validate
+from kuka_mjx import cli
 from kuka_mjx import perturbations as pert
-from kuka_mjx.envs.reach import ACTION_MODES
-from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs import options
+from kuka_mjx.runs.checkpoint import verified_step
+from kuka_mjx.runs.config import PRESETS, RunError, TrainConfig, field_types
+from kuka_mjx.runs.loop import reexport_policy
 from kuka_mjx.runs.rundir import check_new_run_dir, check_run_writable, check_writable_dir, remove_run_files
 from kuka_mjx.stop import STOP
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    from kuka_mjx.runs.config import PRESETS
-
     p = cli.Parser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     # Every option defaults to None so that --resume can tell given options from defaults.
     p.add_argument("--scenario", help=f"one of {', '.join(pert.SCENARIO_NAMES)}, or {pert.GRAMMAR} (default IV25)")
     cli.add_config_option(p, "--seed", "random seed (default 0)")
-    cli.add_config_option(p, "--steps", "total environment steps over all robots, e.g. 4e6 (default 4e6)")
-    cli.add_config_option(p, "--robots", "number of robots sharing the policy (default 30)")
     p.add_argument(
         "--magnitude",
         type=cli.magnitude,
         help="every perturbed robot's magnitude, in its kind's unit (m, rad, a fraction or control steps: "
         "--describe shows them); default: the --magnitudes set's",
     )
-    cli.add_magnitudes_option(p)
-    p.add_argument(
-        "--action-mode",
-        choices=ACTION_MODES,
-        help="full: [dx,dy,dz,dyaw]; xy-descend: the released code's (default full)",
-    )
-    cli.add_config_option(p, "--max-episode-steps", "episode time limit in control steps (default 1200)")
-    cli.add_arm_options(p)
-    cli.add_observation_option(p)
-    p.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        help="hyperparameters: default, paper (the paper's (40, 20) networks), fast (2M steps) or legacy "
-        "(round one's dynamic arm and PPO) (default default)",
-    )
-    cli.add_config_option(p, "--eval-every", "environment steps between evaluations (default 4e5)")
-    cli.add_config_option(p, "--eval-episodes", "deterministic evaluation episodes per robot (default 2)")
+    options.add_run_options(p)
     p.add_argument("--out", type=Path, help="run directory to create (default runs/<scenario>-s<seed>-<time>)")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR from its newest checkpoint")
     p.add_argument("--describe", action="store_true", help="print the per-robot perturbation table and exit")
+    p.add_argument("--fields", action="store_true", help="list every field --set takes, with its default, and exit")
     return p.parse_args(argv)
 
 
-_OPTION_FIELDS = {
-    "scenario": "scenario",
-    "seed": "seed",
-    "steps": "total_steps",
-    "robots": "robots",
-    "magnitude": "magnitude",
-    "magnitudes": "magnitudes",
-    "action_mode": "action_mode",
-    "eval_every": "eval_every",
-    "eval_episodes": "eval_episodes",
-    "max_episode_steps": "max_episode_steps",
-    "arm": "arm",
-    "observation": "observation",
-    "joint_speed": "max_joint_speed",
-}
+_OPTION_FIELDS = {"scenario": "scenario", "seed": "seed", "magnitude": "magnitude", **options.SHARED}
 
 
 def build_config(args: argparse.Namespace) -> TrainConfig:
-    """The run's config from preset + options, validated; raises ValueError."""
-    config = cli.config_from_options(args, _OPTION_FIELDS, args.preset)
-    validate.check_config(config)  # bounds, names, and the scenario against --robots
-    return config
+    """The run's config from preset, --set and options, validated; raises ValueError or TypeError."""
+    return options.config_from(args, _OPTION_FIELDS)
+
+
+def fields_text() -> str:
+    """Every flat field with its type and default: what --set takes."""
+    defaults = TrainConfig().flat()
+    types = field_types()
+    width = max(map(len, defaults))
+    return "\n".join(f"{k:<{width}}  {options.type_text(types[k])}  (default {options.value_text(v)})"
+                     for k, v in defaults.items())  # fmt: skip
 
 
 def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
@@ -96,11 +73,12 @@ def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
         if value is not None and value != saved.get(field):
             flag = "--" + opt.replace("_", "-")
             raise ValueError(f"{flag} {value} does not match the resumed run's {saved.get(field)}")
-    if args.preset is not None:
-        from kuka_mjx.runs.config import PRESETS
-
-        if saved.with_fields(**PRESETS[args.preset]) != saved:
-            raise ValueError(f"--preset {args.preset} does not match the resumed run's hyperparameters")
+    for field, value in args.overrides or []:
+        if value != saved.get(field):
+            raise ValueError(f"--set {field}={options.value_text(value)} does not match the resumed run's "
+                             f"{options.value_text(saved.get(field))}")  # fmt: skip
+    if args.preset is not None and saved.with_fields(**PRESETS[args.preset]) != saved:
+        raise ValueError(f"--preset {args.preset} does not match the resumed run's hyperparameters")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -112,8 +90,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
-    from kuka_mjx import runs as run_io
-
+    if args.fields:
+        print(fields_text())
+        return 0
     try:
         if args.resume is not None:
             if args.out is not None and args.out.resolve() != args.resume.resolve():
@@ -122,7 +101,16 @@ def _main(argv: list[str] | None) -> int:
             _check_resume_matches(args, config)
             out = args.resume
             if run_io.is_complete(out) and not args.describe:
-                print(f"{out} is already complete (final.json); nothing to do")
+                if (out / "policy").exists():
+                    print(f"{out} is already complete (final.json); nothing to do")
+                    return 0
+                check_run_writable(out, "--resume")
+                print(f"{out} is complete but its policy/ is gone: exporting it again")
+                try:
+                    with run_io.lock_runs([out]):
+                        print(f"wrote {reexport_policy(out)} from the newest checkpoint")
+                except OSError as e:  # a full disk: the file named, the checkpoint untouched
+                    raise RunError(f"cannot write {e.filename or out / 'policy'} ({e.strerror or e})") from e
                 return 0
             if not args.describe:
                 check_run_writable(out, "--resume")
@@ -179,9 +167,6 @@ def _main(argv: list[str] | None) -> int:
 
 
 def _resumable(out: Path) -> bool:
-    from kuka_mjx.runs.checkpoint import verified_step
-    from kuka_mjx.runs.config import RunError
-
     try:
         verified_step(out)
     except RunError:

@@ -22,17 +22,14 @@ import json
 import math
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.study import stats
-
-INITIAL_FILE = "initial.json"  # kuka_mjx.evaluate --initial --json output: the step-0 policies (claim C11)
-
-if TYPE_CHECKING:  # report imports this module; the types only
-    from kuka_mjx.study.report import Study, Summary
+from kuka_mjx.study.results import INITIAL as INITIAL_FILE
+from kuka_mjx.study.results import Study, Summary
 
 SUCCESS_MIN = 0.8  # a seed converges: final success (its group) >= this, and its curve has plateaued
 SENSITIVITY = (0.7, 0.8, 0.9)  # every verdict is also shown at these levels

@@ -30,6 +30,8 @@ One method per kind of quantity, each named with its level wherever it is printe
   bootstrap's standard error's normal approximation);
 - a seed-paired difference (seed k starts from the same networks in both arms): PAIRED, the same
   bootstrap of the per-seed differences, each pair of scenarios resampled apart;
+- where a mean-over-seeds curve crosses a threshold (a dose-response's breaking magnitude): CROSSING,
+  the crossing of each resample of the seeds (one resample for the whole curve), expanded;
 - a success rate over episodes, or a fraction of seeds: RATE, the Wilson score interval (its
   p-value is the score test's, so "the interval excludes p0" and "p < 0.05" agree).
 A table's family of tests is corrected by Benjamini-Hochberg (`bh`, scipy.stats.false_discovery_control:
@@ -74,6 +76,10 @@ PAIRED = Method(
     f"seed-paired percentile bootstrap of the per-seed differences (scipy.stats.bootstrap), {_EXPANDED}"
 )
 RATE = Method("Wilson score interval (scipy.stats.binomtest)")
+CROSSING = Method(
+    "percentile bootstrap over seeds of where the mean curve crosses the threshold (the seeds resampled together "
+    f"at every magnitude and for base; study/dose.py), {_EXPANDED}"
+)
 
 
 def expanded_level(n: int, confidence: float = CONFIDENCE) -> float:

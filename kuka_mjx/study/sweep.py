@@ -27,6 +27,7 @@ import concurrent.futures
 import dataclasses
 import io
 import json
+import math
 import multiprocessing
 import os
 import re
@@ -38,10 +39,13 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
-from kuka_mjx.runs.config import DEFAULT_PRESET, PRESETS, TrainConfig
+from kuka_mjx.runs import options
+from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.runs.rundir import (
     LOCK_NAME,
     SWEEP_MARKER,
@@ -53,11 +57,12 @@ from kuka_mjx.runs.rundir import (
     write_atomic,
 )
 
-RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+)-s(?P<seed>[0-9]+)$")  # '+' joins terms: IF5+EF5
+# `<scenario>[-m<magnitude>]-s<seed>`: '+' joins terms (IF5+EF5); -m names a grid run's magnitude
+RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?-s(?P<seed>[0-9]+)$")
 # What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
 # kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json); anything else makes a
 # directory "not a sweep".
-REPORT_FILES = re.compile(r"^(REPORT\.md|.*\.png|evaluations\.json|initial\.json)$")
+REPORT_FILES = re.compile(r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000
@@ -111,6 +116,17 @@ def parse_scenarios(spec: str, robots: int) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def parse_counts(spec: str, robots: int) -> list[int]:
+    """'5,15,30' -> [5, 15, 30]: perturbed robots, each 1..robots."""
+    try:
+        counts = [int(c) for c in spec.split(",")]
+    except ValueError:
+        raise SweepError(f"bad --counts {spec!r}: expected e.g. '5,15,30'") from None
+    if not counts or not all(1 <= c <= robots for c in counts):
+        raise SweepError(f"bad --counts {spec!r}: each count must be in [1, {robots}] (--robots {robots})")
+    return list(dict.fromkeys(counts))
+
+
 @dataclasses.dataclass(frozen=True)
 class Run:
     """One run of a sweep: its config and its directory."""
@@ -128,17 +144,69 @@ class Run:
 
 
 def run_name(config: TrainConfig) -> str:
-    return f"{config.scenario}-s{config.seed}"
+    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude."""
+    if config.magnitude is None:
+        return f"{config.scenario}-s{config.seed}"
+    return f"{config.scenario}-m{pert.magnitude_text(config.magnitude)}-s{config.seed}"
 
 
-def plan(base: TrainConfig, scenarios: Sequence[str], seeds: Sequence[int], out: Path) -> list[Run]:
-    """Every (scenario, seed) run of the sweep, scenario-major."""
+def plan(
+    base: TrainConfig, scenarios: Sequence[str | tuple[str, float | None]], seeds: Sequence[int], out: Path
+) -> list[Run]:
+    """Every (scenario, seed) run of the sweep, scenario-major; a scenario may be (name, magnitude)."""
     runs = []
     for s in scenarios:
+        name, magnitude = (s, base.magnitude) if isinstance(s, str) else s
         for k in seeds:
-            config = dataclasses.replace(base, scenario=s, seed=k)
+            config = dataclasses.replace(base, scenario=name, magnitude=magnitude, seed=k)
             runs.append(Run(config, out / run_name(config)))
     return runs
+
+
+GRID_COUNTS = (5, 15, 30)  # perturbed robots per grid scenario: a minority, half, all (of 30)
+
+
+def parse_grid(spec: str, counts: Sequence[int], robots: int) -> list[tuple[str, float]]:
+    """`--magnitudes-grid`: 'OF:0.00025..0.005x5' is 5 magnitudes spaced geometrically from 0.25 mm to
+    5 mm (both included); 'OF:0.001,0.002' lists them; several kinds join by ';'. Each kind's
+    magnitudes go with each count: (f'{kind}{count}', magnitude), kind-major, then count, then magnitude."""
+    out: list[tuple[str, float]] = []
+    for item in spec.split(";"):
+        kind, sep, values = item.strip(" ").partition(":")
+        if not sep or kind not in pert.KINDS:
+            raise SweepError(
+                f"bad --magnitudes-grid {item!r}: expected KIND:LO..HIxN or KIND:M1,M2 with KIND one of "
+                f"{', '.join(pert.KINDS)}"
+            )
+        magnitudes = _grid_values(item, values)
+        for n in counts:
+            name = f"{kind}{n}"
+            for m in magnitudes:
+                try:
+                    pert.scenario(name, robots, m)
+                except ValueError as e:
+                    raise SweepError(f"bad --magnitudes-grid {item!r}: {e}") from None
+                out.append((name, m))
+    if len(set(out)) < len(out):
+        raise SweepError(f"bad --magnitudes-grid {spec!r}: a (kind, count, magnitude) repeats")
+    return out
+
+
+def _grid_values(item: str, values: str) -> list[float]:
+    m = re.fullmatch(r" *([0-9.e+-]+) *\.\. *([0-9.e+-]+) *x *([0-9]{1,3}) *", values, re.ASCII)
+    try:
+        if m:
+            lo, hi, n = float(m.group(1)), float(m.group(2)), int(m.group(3))
+            if not (0 < lo < hi and math.isfinite(hi) and 2 <= n <= 100):
+                raise ValueError("LO..HIxN needs 0 < LO < HI and 2 <= N <= 100")
+            # 4 significant digits: names stay short, and the same spec always gives the same runs
+            return [float(f"{v:.4g}") for v in np.geomspace(lo, hi, n)]
+        listed = [float(v) for v in values.split(",")]
+        if not listed or not all(math.isfinite(v) and v >= 0 for v in listed):
+            raise ValueError("magnitudes must be finite and >= 0")
+        return listed
+    except ValueError as e:
+        raise SweepError(f"bad --magnitudes-grid {item!r}: {e}") from None
 
 
 def check_out_dir(out: Path) -> None:
@@ -175,9 +243,16 @@ def split_complete(runs: Sequence[Run]) -> tuple[list[Run], list[Run]]:
 
 
 def make_groups(runs: Sequence[Run], batch: int | None) -> list[list[Run]]:
-    """Consecutive chunks of at most `batch` runs (None: all runs in one program)."""
-    size = len(runs) if batch is None else batch
-    return [list(runs[i : i + size]) for i in range(0, len(runs), max(size, 1))]
+    """Chunks of at most `batch` runs (None: all) of one static config each (one compiled program
+    per chunk), in the order the runs come; runs of another static config start a new chunk."""
+    by_key: dict[TrainConfig, list[Run]] = {}
+    for r in runs:
+        by_key.setdefault(r.config.static_key(), []).append(r)
+    groups = []
+    for same in by_key.values():
+        size = len(same) if batch is None else batch
+        groups += [list(same[i : i + size]) for i in range(0, len(same), max(size, 1))]
+    return groups
 
 
 # -- training -----------------------------------------------------------------------------
@@ -527,23 +602,25 @@ kuka_mjx/study/sweep.py). Then `python -m sweeps.report DIR` writes the report.
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
     p = cli.Parser(prog="sweeps.run", description=CLI_USAGE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenarios", default="all", help="'all' (the paper's 17) or a comma list, e.g. base,OF15")
+    p.add_argument(
+        "--scenarios",
+        help="'all' (the paper's 17) or a comma list, e.g. base,OF15 (default: all, or none beside a grid)",
+    )
+    p.add_argument(
+        "--magnitudes-grid",
+        metavar="KIND:LO..HIxN",
+        help="dose-response runs: each KIND at N magnitudes spaced geometrically from LO to HI (or "
+        "KIND:M1,M2,...) in the kind's unit, with each of --counts perturbed robots; kinds join by ';' "
+        "(e.g. 'OF:0.00025..0.005x5;IF:0.001..0.02x5'); runs are named <scenario>-m<magnitude>-s<seed>",
+    )
+    p.add_argument(
+        "--counts",
+        default=",".join(map(str, GRID_COUNTS)),
+        help=f"perturbed robots per --magnitudes-grid scenario (default {','.join(map(str, GRID_COUNTS))})",
+    )
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
-    cli.add_config_option(p, "--steps", "total environment steps per run, e.g. 4e6 (default 4e6)")
-    p.add_argument(
-        "--preset",
-        choices=sorted(PRESETS),
-        default=DEFAULT_PRESET,
-        help=f"hyperparameter preset, as train.py's (default {DEFAULT_PRESET})",
-    )
-    cli.add_config_option(p, "--robots", "robots sharing the policy (default 30)")
-    cli.add_config_option(p, "--max-episode-steps", "episode time limit in control steps (default 1200)")
-    cli.add_arm_options(p)
-    cli.add_observation_option(p)
-    cli.add_magnitudes_option(p)
-    cli.add_config_option(p, "--eval-every", "environment steps between evaluations (default 4e5)")
-    cli.add_config_option(p, "--eval-episodes", "deterministic evaluation episodes per robot (default 2)")
+    options.add_run_options(p)
     p.add_argument(
         "--batch",
         type=cli.bounded(1, MAX_SEEDS * len(pert.SCENARIO_NAMES)),
@@ -586,22 +663,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
-_OPTION_FIELDS = {
-    "steps": "total_steps",
-    "robots": "robots",
-    "max_episode_steps": "max_episode_steps",
-    "arm": "arm",
-    "observation": "observation",
-    "joint_speed": "max_joint_speed",
-    "magnitudes": "magnitudes",
-    "eval_every": "eval_every",
-    "eval_episodes": "eval_episodes",
-}
-
-
 def base_config(args: argparse.Namespace) -> TrainConfig:
-    """The config every run shares: preset + given options (scenario and seed set per run)."""
-    return cli.config_from_options(args, _OPTION_FIELDS, args.preset)
+    """The config every run shares: preset, --set and the given options (scenario, magnitude and seed
+    set per run)."""
+    return options.config_from(args, options.SHARED, per_run=False)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -613,7 +678,11 @@ def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
     try:
         base = base_config(args)
-        scenarios = parse_scenarios(args.scenarios, base.robots)
+        scenarios: list[str | tuple[str, float]] = []
+        if args.scenarios is not None or args.magnitudes_grid is None:
+            scenarios += parse_scenarios(args.scenarios or "all", base.robots)
+        if args.magnitudes_grid is not None:
+            scenarios += parse_grid(args.magnitudes_grid, parse_counts(args.counts, base.robots), base.robots)
         seeds = parse_seeds(args.seeds)
         if args.compare_sequential:
             if args.out.exists() and any(args.out.iterdir()):
@@ -623,7 +692,7 @@ def _main(argv: list[str] | None) -> int:
         run_io.check_writable_dir(args.out, "--out")
         runs = plan(base, scenarios, seeds, args.out)
         for r in runs:
-            validate.check_config(r.config)
+            r.config.check()
         if not args.compare_sequential:
             split_complete(runs)  # a mismatching complete run fails here, before any training
     except (SweepError, run_io.RunError, ValueError, TypeError) as e:

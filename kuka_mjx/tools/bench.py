@@ -58,6 +58,7 @@ from mujoco import mjx
 from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.train import PPO
+from kuka_mjx.envs.mujoco_reach import MujocoReach
 from kuka_mjx.envs.reach import ASSET, ReachConfig, ReachEnv, ik_joint_step, load_model, rate_limit
 from kuka_mjx.envs.wrappers import training_env
 from kuka_mjx.runs.config import RunError, TrainConfig, make_algo
@@ -244,8 +245,6 @@ def cmujoco_kinematic_rate(seconds: float, seed: int = 0, damping: float = 0.05)
 def twin_rate(seconds: float, seed: int = 0) -> float:
     """Steps/s of the C-MuJoCo twin env (MujocoReach, kinematic arm: the MJX env's work with the
     task math in numpy) with random actions and its resets, one thread."""
-    from kuka_mjx.envs.mujoco_reach import MujocoReach
-
     env = MujocoReach(seed=seed)
     env.reset()
     rng = np.random.default_rng(seed)

@@ -3,6 +3,15 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+
+ACTIVATIONS = ("tanh", "relu", "swish")
+ADVANTAGE_NORMALIZATIONS = ("batch", "robot")
+GROUP_WEIGHTINGS = ("none", "balanced")
+# Loop counts and layer widths: far beyond any run (the default unroll is 1200 steps, 8 epochs,
+# (64, 64) layers), so a typo is a one-line error, not a compile that never ends.
+MAX_COUNT = 100_000
+MAX_WIDTH = 65_536
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,3 +67,28 @@ class PPOConfig:
     # Scale of the policy's output layer at init: near zero, so the first policy does not
     # push every robot's (unobserved, accumulating) target off to one workspace corner.
     init_mean_scale: float = 0.01
+
+    def check(self) -> None:
+        """Choices among the known ones, counts and widths >= 1, rates finite and positive; ValueError."""
+        for name, choices in (("activation", ACTIVATIONS), ("advantage_normalization", ADVANTAGE_NORMALIZATIONS),
+                              ("group_weighting", GROUP_WEIGHTINGS)):  # fmt: skip
+            if getattr(self, name) not in choices:
+                raise ValueError(f"{name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
+        if self.recompute_advantages and (self.advantage_normalization != "batch" or self.group_weighting != "none"):
+            raise ValueError("advantage_normalization='robot' and group_weighting='balanced' need "
+                             "recompute_advantages=False")  # fmt: skip
+        for name in ("unroll_length", "unrolls_per_update", "num_minibatches", "update_epochs"):
+            if not 1 <= getattr(self, name) <= MAX_COUNT:
+                raise ValueError(f"{name} must be in [1, {MAX_COUNT:,}], got {getattr(self, name)}")
+        for name in ("policy_hidden", "value_hidden"):
+            widths = getattr(self, name)
+            if not widths or not all(1 <= w <= MAX_WIDTH for w in widths):
+                raise ValueError(f"{name} must be 1 or more layer widths in [1, {MAX_WIDTH:,}], got {widths}")
+        for name in ("learning_rate", "max_learning_rate", "desired_kl", "reward_scaling", "max_grad_norm"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {getattr(self, name)}")
+        for name in ("discounting", "gae_lambda", "clipping_epsilon"):
+            if not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)}")
+        if not (math.isfinite(self.entropy_cost) and self.entropy_cost >= 0):
+            raise ValueError(f"entropy_cost must be a finite number >= 0, got {self.entropy_cost}")

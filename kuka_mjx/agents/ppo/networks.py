@@ -8,7 +8,7 @@ from brax.training.acme import running_statistics
 from brax.training.agents.ppo import networks as ppo_networks
 from flax import linen
 
-ACTIVATIONS = {"tanh": linen.tanh, "relu": linen.relu, "swish": linen.swish}
+_ACTIVATIONS = {"tanh": linen.tanh, "relu": linen.relu, "swish": linen.swish}  # config.ACTIVATIONS
 
 
 def make_networks(
@@ -27,7 +27,7 @@ def make_networks(
         preprocess_observations_fn=running_statistics.normalize,
         policy_hidden_layer_sizes=policy_hidden,
         value_hidden_layer_sizes=value_hidden,
-        activation=ACTIVATIONS[activation],
+        activation=_ACTIVATIONS[activation],
         distribution_type="normal",  # state-independent std, as the original's BatchPPO
         noise_std_type="log",
         init_noise_std=float(jnp.exp(init_log_std)),

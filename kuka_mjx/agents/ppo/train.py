@@ -29,9 +29,8 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo import losses
 from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.agents.ppo.networks import make_networks
-from kuka_mjx.envs.wrappers import RobotBatch, perturbations_of, training_env
-
-GROUP_WEIGHTINGS = ("none", "balanced")
+from kuka_mjx.envs.episodes import run_episodes
+from kuka_mjx.envs.wrappers import perturbations_of, training_env
 
 
 @flax.struct.dataclass
@@ -74,15 +73,7 @@ class PPO:
         """`total_env_steps`: the run's budget, over which `anneal_learning_rate` decays the rate."""
         if config.anneal_learning_rate and total_env_steps < 1:
             raise ValueError("anneal_learning_rate needs the run's total_env_steps")
-        if config.advantage_normalization not in ("batch", "robot"):
-            got = config.advantage_normalization
-            raise ValueError(f"advantage_normalization must be 'batch' or 'robot', got {got!r}")
-        if config.advantage_normalization == "robot" and config.recompute_advantages:
-            raise ValueError("advantage_normalization='robot' needs recompute_advantages=False")
-        if config.group_weighting not in GROUP_WEIGHTINGS:
-            raise ValueError(f"group_weighting must be 'none' or 'balanced', got {config.group_weighting!r}")
-        if config.group_weighting == "balanced" and config.recompute_advantages:
-            raise ValueError("group_weighting='balanced' needs recompute_advantages=False")
+        config.check()
         self.config = config
         self.total_env_steps = total_env_steps
         self.env = env
@@ -274,44 +265,7 @@ class PPO:
         `perturbations` (stacked per robot, as the training batch's) evaluates the policy under
         other errors than it trained with; the groups are then that stack's.
         """
-        episodes = self.eval_episodes
         if perturbations is None:
             perturbations = perturbations_of(ts.env_state)
-        copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations)
-        batch = RobotBatch(self.env, copies)  # no auto-reset: each robot's episode ends once
-        state = batch.reset(rng)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
-        step = batch.step
-        zeros = jnp.zeros(batch.num_robots)
-
-        def cond(c: tuple[Any, ...]) -> jax.Array:
-            _, active, *_, t = c
-            return (active.sum() > 0) & (t < self.env.config.max_episode_steps)
-
-        def body(c: tuple[Any, ...]) -> tuple[Any, ...]:
-            state, active, score, length, success, t = c
-            action, _ = policy(state.obs, rng)
-            state = step(state, action)
-            reward = jnp.nan_to_num(state.reward, nan=0.0)
-            score = score + active * reward
-            length = length + active
-            success = jnp.maximum(success, active * state.metrics["success"])
-            active = active * (1.0 - state.done) * jnp.isfinite(state.obs).all(-1)
-            return state, active, score, length, success, t + 1
-
-        init = (state, jnp.ones_like(zeros), zeros, zeros, zeros, jnp.zeros((), jnp.int32))
-        _, _, score, length, success, _ = jax.lax.while_loop(cond, body, init)
-        out: dict[str, jax.Array] = {}
-        for group, mask in batch.group_masks().items():
-            m = mask.astype(jnp.float32)
-            n = m.sum()
-
-            def mean(x: jax.Array, m: jax.Array = m, n: jax.Array = n) -> jax.Array:
-                return jnp.where(n > 0, (x * m).sum() / jnp.maximum(n, 1), jnp.nan)
-
-            mu = mean(score)
-            out[f"{group}_score"] = mu
-            out[f"{group}_score_std"] = jnp.sqrt(mean((score - mu) ** 2))
-            out[f"{group}_success"] = mean(success)
-            out[f"{group}_length"] = mean(length)
-        return out
+        return run_episodes(self.env, perturbations, rng, self.eval_episodes, lambda state: policy(state.obs, rng)[0])

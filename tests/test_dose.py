@@ -1,0 +1,103 @@
+"""study/dose.py on synthetic evaluations with a known answer: the breaking magnitude's crossing,
+its interval, the tables and phase maps; a real grid's evaluation is in tests/test_sweeps.py."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from kuka_mjx import runs as run_io
+from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.study import dose
+
+MAGS = (0.001, 0.002, 0.004, 0.008)
+
+
+def test_crossing_interpolates_in_log_magnitude():
+    mags = np.array([1.0, 2.0, 4.0])
+    # -0.03 at 2, -0.09 at 4: -0.05 is a third of the way in log magnitude, at 2 * 2 ** (1/3)
+    assert dose.crossing(mags, np.array([0.0, -0.03, -0.09])) == pytest.approx(2 * 2 ** (1 / 3))
+    assert dose.crossing(mags, np.array([0.0, -0.01, -0.02])) == math.inf  # never broken on the grid
+    assert dose.crossing(mags, np.array([-0.2, -0.3, -0.4])) == -math.inf  # broken at the first
+
+
+def _write(root, success_by_run: dict[str, tuple[float, float]], robots: int = 30) -> None:
+    """Run directories (config.json, final.json) and a dose.json of the given (clean, perturbed) success."""
+    rows = []
+    for name, (clean, perturbed) in success_by_run.items():
+        run = root / name
+        run.mkdir(parents=True)
+        scenario = name.rsplit("-s", 1)[0].split("-m")[0]
+        config = TrainConfig(scenario=scenario, robots=robots)
+        (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
+        (run / "final.json").write_text("{}")
+        row = {"run": name, "env_steps": 2_000_000, "episodes_per_robot": 20, "seed": 1000}
+        row |= {g: {"episodes": 600, "success": p, "score": 0.0, "length": 1.0} for g, p in
+                (("clean", clean), ("perturbed", perturbed))}  # fmt: skip
+        rows.append(row)
+    (root / dose.DOSE_FILE).write_text(json.dumps(rows))
+
+
+def _grid(rng: np.random.Generator, seeds: int = 8) -> dict[str, tuple[float, float]]:
+    """Base at 0.97; OF5's perturbed group falls by 0.00, 0.02, 0.10, 0.40 along MAGS (breaking between
+    the 2nd and 3rd magnitude); its clean group never falls; seed noise sd 0.01."""
+    runs = {f"base-s{k}": (0.97 + rng.normal(0, 0.01), math.nan) for k in range(seeds)}
+    for m, fall in zip(MAGS, (0.0, 0.02, 0.10, 0.40)):
+        for k in range(seeds):
+            runs[f"OF5-m{m:g}-s{k}"] = (0.97 + rng.normal(0, 0.01), 0.97 - fall + rng.normal(0, 0.01))
+    return runs
+
+
+def test_breaking_magnitude_is_found_where_planted_with_an_interval_around_it(tmp_path):
+    _write(tmp_path, _grid(np.random.default_rng(0)))
+    base, found = dose.cells(tmp_path)
+    assert len(base) == 8 and [c.magnitude for c in found] == list(MAGS)
+    broken = dose.breaking(found, "perturbed", base, reps=500)
+    planted = math.exp(math.log(0.002) + (0.03 / 0.08) * math.log(2))  # -0.05 is 3/8 of the way from -0.02 to -0.10
+    assert broken.value == pytest.approx(planted, rel=0.1)
+    assert 0.002 < broken.low <= broken.value <= broken.high < 0.004
+    assert dose.breaking(found, "clean", base, reps=500).value == math.inf  # the clean group never breaks
+    assert "> 0.008" in dose.breaking(found, "clean", base, reps=500).text("m")
+
+
+def test_report_tables_every_group_and_draws_the_phase_map(tmp_path):
+    _write(tmp_path, _grid(np.random.default_rng(1)))
+    text = dose.render(tmp_path, reps=500)
+    assert "| 5 | perturbed | " in text and "| 5 | clean | " in text and "seed-paired" in text
+    assert dose.stats.CROSSING.caption() in text and dose.stats.MEAN.caption() in text
+    assert (tmp_path / "dose_OF.png").stat().st_size > 1000 and "(dose_OF.png)" in text
+
+
+def test_a_group_without_robots_is_left_out(tmp_path):
+    """OF30 has no clean robot in training: no clean row, and its clean success is not read."""
+    runs = {f"base-s{k}": (0.97, math.nan) for k in range(3)}
+    runs |= {f"OF30-m{m:g}-s{k}": (0.5, 0.9) for m in MAGS[:2] for k in range(3)}
+    _write(tmp_path, runs)
+    _, found = dose.cells(tmp_path)
+    assert all(np.isnan(c.success["clean"]).all() for c in found)
+    text = dose.render(tmp_path, reps=200, figures=False)
+    assert "| 30 | perturbed |" in text and "| 30 | clean |" not in text
+
+
+def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
+    for argv, message in ((["report", str(tmp_path / "nope")], "not a directory"),
+                          (["report", str(tmp_path)], "no grid run"),
+                          (["evaluate", str(tmp_path), "--episodes", "0"], "--episodes")):  # fmt: skip
+        with pytest.raises(SystemExit) as e:
+            dose.main(argv)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and message in err and err.count("\n") == 1, err
+
+
+def test_the_scripted_limit_is_a_row_of_its_kinds_table(tmp_path):
+    _write(tmp_path, _grid(np.random.default_rng(2)))
+    rows = json.loads((tmp_path / dose.DOSE_FILE).read_text())
+    rows.append({"run": "limit-OF-m0.008", "env_steps": 0, "episodes_per_robot": 20, "seed": 1000,
+                 "perturbed": {"episodes": 600, "success": 0.5, "score": 0.0, "length": 1.0}})  # fmt: skip
+    (tmp_path / dose.DOSE_FILE).write_text(json.dumps(rows))
+    assert dose.limits(tmp_path) == {("OF", 0.008): (0.5, 600)}
+    line = next(x for x in dose.render(tmp_path, reps=200, figures=False).splitlines() if "scripted limit" in x)
+    assert line.endswith("0.50 [0.46, 0.54] (600 ep.) | — |"), line
