@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -40,8 +41,17 @@ class StopSignals:
         self._depth = 0
         self._previous: dict[int, Any] = {}
         self._previous_hook: Any = None
+        # A re-delivered signal (`_unraisable`) may still be on its way when the outermost entry
+        # exits: it is awaited and swallowed there, never left to the restored default handler
+        # (which would end a command that already returned 130 by the signal itself).
+        self._lock = threading.Lock()
+        self._pending = False
+        self._exiting = False
 
     def _handle(self, signum: int, frame: Any) -> None:
+        redelivered, self._pending = self._pending, False
+        if self._exiting and redelivered:
+            return  # the stop it repeats was seen already
         if self.requested is not None or self.immediate:
             self.requested = self.requested or signum
             raise KeyboardInterrupt
@@ -56,8 +66,10 @@ class StopSignals:
             signum = self.requested
 
             def again() -> None:
-                if self._depth > 0:
-                    os.kill(os.getpid(), signum)
+                with self._lock:
+                    if self._depth > 0 and not self._exiting:
+                        self._pending = True
+                        os.kill(os.getpid(), signum)
 
             threading.Timer(0.05, again).start()
             return
@@ -72,8 +84,15 @@ class StopSignals:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        if self._depth == 1:
+            with self._lock:
+                self._exiting = True
+            deadline = time.monotonic() + 0.5
+            while self._pending and time.monotonic() < deadline:
+                time.sleep(0.005)  # the pending signal's handler runs here, and swallows it
         self._depth -= 1
         if self._depth == 0:
+            self._exiting = False
             for s, previous in self._previous.items():
                 signal.signal(s, previous if previous is not None else signal.SIG_DFL)
             if self._previous:
