@@ -14,6 +14,8 @@ import pytest
 
 from kuka_mjx.tools import bench
 
+pytestmark = pytest.mark.slow  # the benchmark's own programs (env, profile parts): ~90 s to compile cold
+
 TINY = dataclasses.replace(
     bench.Plan.quick(),
     env_robots=(1,),
