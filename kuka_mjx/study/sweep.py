@@ -56,6 +56,7 @@ from kuka_mjx.runs.rundir import (
     remove_run_files,
     write_atomic,
 )
+from kuka_mjx.study.results import scenario_key
 
 # `<scenario>[-m<magnitude>]-s<seed>`: '+' joins terms (IF5+EF5); -m names a grid run's magnitude
 RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?-s(?P<seed>[0-9]+)$")
@@ -144,10 +145,9 @@ class Run:
 
 
 def run_name(config: TrainConfig) -> str:
-    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude."""
-    if config.magnitude is None:
-        return f"{config.scenario}-s{config.seed}"
-    return f"{config.scenario}-m{pert.magnitude_text(config.magnitude)}-s{config.seed}"
+    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude: the
+    report's summary key (what it pools seeds over) and the seed."""
+    return f"{scenario_key(config)}-s{config.seed}"
 
 
 def plan(
