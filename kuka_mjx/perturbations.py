@@ -64,10 +64,10 @@ MAX_ANY_MAGNITUDE = float(MAX_DELAY)  # the largest magnitude any kind takes (a 
 Channel = Literal["observation", "command", "encoder", "gain", "base", "observation delay", "command delay"]
 
 
-
 def magnitude_text(m: float) -> str:
     """A magnitude as a name fragment: positional, shortest round-trip digits (0.00025, 2), never 2.5e-04."""
     return np.format_float_positional(float(m), trim="-")
+
 
 @dataclasses.dataclass(frozen=True)
 class Kind:

@@ -37,9 +37,11 @@ LEGACY_TINY = {
 }  # fmt: skip
 # Integers and episode counts: a float reordering cannot change them without a behaviour change
 # big enough to flip an episode's outcome, which is what this guard is for.
-EXACT = {"env_steps", "updates", "nonfinite_resets"} | {
-    f"{group}_{field}" for group in ("all", "clean", "perturbed") for field in ("success", "length")
-} | {"train_success"}
+EXACT = (
+    {"env_steps", "updates", "nonfinite_resets"}
+    | {f"{group}_{field}" for group in ("all", "clean", "perturbed") for field in ("success", "length")}
+    | {"train_success"}
+)
 # Measured (module docstring): every variant's every cell within 1e-3 of its own value, the
 # largest 9e-4 for a score's std under SSE4.2, which `scale` compares on its score instead; each
 # behaviour change tried moved 12-27 cells beyond 1e-3, its largest by 1.8e-2 to 1.1e-1.

@@ -85,6 +85,11 @@ def load(path: str | Path) -> Policy:
     if (path / "policy").is_dir():
         path = path / "policy"
     meta_file, weights_file = path / "policy.json", path / "weights.npz"
+    robots = sorted(d.name for d in path.glob("robot-*") if (d / "policy.json").is_file())
+    if not meta_file.is_file() and robots:  # agent "independent": one policy per robot
+        raise PolicyError(
+            f"{path} holds one policy per robot ({robots[0]} ... {robots[-1]}); pass one, e.g. {path / robots[0]}"
+        )
     if not meta_file.is_file() or not weights_file.is_file():
         raise PolicyError(f"no exported policy in {path} (expected policy.json and weights.npz; run train.py first)")
     try:

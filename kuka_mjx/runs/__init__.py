@@ -1,4 +1,4 @@
-"""Training runs on disk: config, checkpoints, metrics, plots and the loop that drives PPO.
+"""Training runs on disk: config, checkpoints, metrics, plots and the loop that drives a learner (kuka_mjx.agents).
 
 `from kuka_mjx import runs` gives the public API of the submodules in one namespace. The
 names load lazily, so `kuka_mjx.agents` may import `kuka_mjx.runs.config` without pulling in

@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
-from kuka_mjx.agents.ppo.train import PPO, TrainState
+from kuka_mjx.agents import Agent
+from kuka_mjx.agents.ppo.train import TrainState
 from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 from kuka_mjx.runs.rundir import write_atomic
 
@@ -304,7 +305,7 @@ def restore_newest(run_dir: Path, mgr: ocp.CheckpointManager, abstract: TrainSta
         raise RunError(f"checkpoint {step} in {run_dir} cannot be restored ({type(e).__name__}: {reason})") from e
 
 
-def restore_latest(run_dir: Path, algo: PPO, config: TrainConfig) -> TrainState:
+def restore_latest(run_dir: Path, algo: Agent, config: TrainConfig) -> TrainState:
     """The run's newest verified checkpoint as a TrainState of `algo` (for evaluation)."""
     abstract = jax.eval_shape(
         algo.init, jax.random.PRNGKey(config.seed), config.make_scenario().stacked(algo.env.sensor_size)

@@ -14,10 +14,9 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-from kuka_mjx import envs, validate
+from kuka_mjx import agents, envs, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.config import PPOConfig
-from kuka_mjx.agents.ppo.train import PPO
 from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig, check_fields
 from kuka_mjx.runs.rundir import RunError  # noqa: F401 (re-exported: the runs' one error type)
 
@@ -42,6 +41,9 @@ class TrainConfig:
     eval_every: int = 400_000  # env steps
     eval_episodes: int = 2  # deterministic episodes per robot per evaluation
     checkpoint_every: int = 1  # evaluations
+    # The learner (kuka_mjx.agents.AGENTS): "ppo", one policy shared by every robot, or
+    # "independent", one per robot. Absent from config.json files before it: "ppo", what they ran.
+    agent: str = "ppo"
     env: ReachConfig = dataclasses.field(default_factory=ReachConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
 
@@ -97,6 +99,10 @@ class TrainConfig:
         check_fields(dataclasses.asdict(self.env))
         self.ppo.check()
         validate.name("--scenario", self.scenario)
+        if self.agent not in agents.NAMES:
+            raise ValueError(f"agent must be one of {', '.join(agents.NAMES)}, got {self.agent!r}")
+        if self.agent == "independent" and self.ppo.group_weighting != "none":
+            raise ValueError("agent 'independent' trains each robot alone: group_weighting must be 'none'")
         if self.magnitude is not None:  # each kind's own bound is the scenario's check, below
             validate.real("--magnitude", self.magnitude, 0.0, pert.MAX_ANY_MAGNITUDE)
         self.make_scenario()  # unknown scenario or magnitude set, more perturbed robots than robots
@@ -119,9 +125,10 @@ assert len(_PART) == len(_TOP) + len(dataclasses.fields(ReachConfig)) + len(data
 )
 
 
-def make_algo(config: TrainConfig) -> PPO:
-    """The algorithm of `config`: PPO on the reach task (envs.make), evaluating config.eval_episodes."""
-    return PPO(config.ppo, envs.make("reach", config.env), config.eval_episodes, config.total_steps)
+def make_algo(config: TrainConfig) -> agents.Agent:
+    """The learner of `config` (config.agent) on the reach task (envs.make), evaluating config.eval_episodes."""
+    return agents.AGENTS[config.agent](config.ppo, envs.make("reach", config.env), config.eval_episodes,
+                                       config.total_steps)  # fmt: skip
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -139,6 +146,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # The perturbed group's transitions weigh as much as the clean group's (issue 12: the
     # minority's experience, not its information, is what OF5's plain policy lacks).
     "balanced-groups": {"group_weighting": "balanced"},
+    # One policy per robot, nothing shared (issue 26's control: what sharing does).
+    "independent": {"agent": "independent"},
     # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
     # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
     "legacy": {

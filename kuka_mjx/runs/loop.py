@@ -1,4 +1,4 @@
-"""Training runs on disk: the loop that drives `agents.ppo.train.PPO`, and what a run leaves behind.
+"""Training runs on disk: the loop that drives a learner (`kuka_mjx.agents.Agent`), and what a run leaves behind.
 
 `train_runs` trains a batch of runs that share one compiled program (train.py passes a
 batch of one; sweeps/ passes many seeds and scenarios) and writes each run's directory:
@@ -28,7 +28,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kuka_mjx.agents.ppo.train import PPO, TrainState
+from kuka_mjx.agents import Agent
+from kuka_mjx.agents.ppo.train import TrainState
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs.checkpoint import (
     index,
@@ -64,7 +65,7 @@ def _progress(runs: list[RunFiles], steps: int, total: int, rate: float, metrics
 
 
 @functools.lru_cache(maxsize=4)
-def _compiled(static_key: TrainConfig) -> tuple[PPO, Callable, Callable, Callable]:
+def _compiled(static_key: TrainConfig) -> tuple[Agent, Callable, Callable, Callable]:
     """The algorithm and its jitted, run-vmapped programs, shared by every batch of one config.
 
     Seed, scenario and magnitude are data, so runs differing only in them reuse the same
@@ -194,7 +195,7 @@ def _train_locked(
     return finals
 
 
-def policy_meta(algo: PPO, config: TrainConfig, env_steps: int) -> dict[str, Any]:
+def policy_meta(algo: Agent, config: TrainConfig, env_steps: int) -> dict[str, Any]:
     """policy.json's metadata: the network's shape, the task it was trained on, and by what."""
     return {
         "observation_size": algo.env.observation_size,
@@ -202,16 +203,20 @@ def policy_meta(algo: PPO, config: TrainConfig, env_steps: int) -> dict[str, Any
         "hidden_sizes": list(config.ppo.policy_hidden),
         "activation": config.ppo.activation,
         "env": dataclasses.asdict(algo.env.config),
-        "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": env_steps},
+        "trained_on": {"scenario": config.scenario, "seed": config.seed, "env_steps": env_steps, "agent": config.agent},
     }
 
 
-def export_policy(run_dir: Path, algo: PPO, config: TrainConfig, state: TrainState) -> None:
-    """Write run_dir/policy from one run's state: what rollout, export and the Gymnasium env load."""
+def export_policy(run_dir: Path, algo: Agent, config: TrainConfig, state: TrainState) -> None:
+    """Write run_dir/policy from one run's state: what rollout, export and the Gymnasium env load.
+
+    An agent with one policy per robot writes each to policy/<name> (policy/robot-00, ...)."""
     meta = policy_meta(algo, config, int(state.env_steps))
-    params, normalizer = jax.device_get((state.params.policy, state.normalizer))
-    with naming(run_dir / "policy"):
-        policy_io.export(run_dir / "policy", params, normalizer, meta)
+    for name, (params, normalizer) in algo.policies(state).items():
+        path = run_dir / "policy" / name if name else run_dir / "policy"
+        params, normalizer = jax.device_get((params, normalizer))
+        with naming(path):
+            policy_io.export(path, params, normalizer, meta)
 
 
 def reexport_policy(run_dir: Path) -> Path:

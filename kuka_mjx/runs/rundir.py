@@ -25,6 +25,7 @@ import filelock
 class RunError(Exception):
     """A run directory that cannot be used as asked (exists, no checkpoint, mismatch)."""
 
+
 LOCK_NAME = ".lock"
 # Written by sweeps.run into each run directory it creates: only such a directory may be cleared.
 SWEEP_MARKER = ".sweep-created"

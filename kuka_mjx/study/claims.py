@@ -419,7 +419,7 @@ def _steps(n: float) -> str:
 
 RULES: dict[str, Rule] = {
     "converges": Rule(
-        "**\"S converges\"**: a seed converges when its final success in the group (*both groups*: in the clean "
+        '**"S converges"**: a seed converges when its final success in the group (*both groups*: in the clean '
         "and in the perturbed group, each) is >= the level and its "
         "training curve (all robots) has plateaued (the last window's mean exceeds the window before by less "
         f"than {PLATEAU_RISE}; without curves the level alone). The part holds when the 95 % Wilson interval of the "
@@ -431,13 +431,13 @@ RULES: dict[str, Rule] = {
         _converges,
     ),
     "not_converges": Rule(
-        "**\"S does not converge\"**: the same count; holds when its interval lies below "
+        '**"S does not converge"**: the same count; holds when its interval lies below '
         f"{CONVERGE_FRACTION} and base converges, contradicted when it lies above.",
         lambda s: f"{s.a[0]}{_g(s)} does not converge",
         _not_converges,
     ),
     "hurts_more": Rule(
-        "**\"A hurts more than B\"** (pooled: each scenario of A and of B weighing equally): the interval of "
+        '**"A hurts more than B"** (pooled: each scenario of A and of B weighing equally): the interval of '
         "mean final success A - B lies below 0 (contradicted: above 0; else "
         f"*{NO_DIFFERENCE}*). Seed-paired when A and B hold the same seeds.",
         lambda s: f"{'+'.join(s.a)} below {'+'.join(s.b)}{_g(s)}",
@@ -451,20 +451,20 @@ RULES: dict[str, Rule] = {
         curves=True,
     ),
     "not_less_stable": Rule(
-        "**\"A is not less stable than B\"**: holds when the interval of that difference lies below "
+        '**"A is not less stable than B"**: holds when the interval of that difference lies below '
         f"+{STABILITY_MARGIN} (p: against +{STABILITY_MARGIN}), contradicted when it lies above 0.",
         lambda s: f"{'+'.join(s.a)} not less stable than {'+'.join(s.b)}{_g(s)}",
         _not_less_stable,
         curves=True,
     ),
     "converges_less_often": Rule(
-        "**\"A converges less often than B\"**: the interval of the difference of the fractions of seeds "
+        '**"A converges less often than B"**: the interval of the difference of the fractions of seeds '
         "that converge lies below 0 (contradicted: above 0).",
         lambda s: f"{'+'.join(s.a)} converges less often than {'+'.join(s.b)}{_g(s)}",
         _converges_less_often,
     ),
     "trend": Rule(
-        "**\"The number of perturbed robots matters\"**: the least-squares slope of mean final success over "
+        '**"The number of perturbed robots matters"**: the least-squares slope of mean final success over '
         "the scenarios' robot counts (read from their names: 5 / 15 / 25) has an interval that excludes 0 "
         "(a contrast of the scenario means, each scenario's seeds resampled apart). A slope of 0 cannot "
         f"confirm that the count does not matter: then the part is *{UNDECIDED}*, never contradicted.",
@@ -472,7 +472,7 @@ RULES: dict[str, Rule] = {
         _trend,
     ),
     "converges_from_bad_start": Rule(
-        "**\"S converges from disadvantageous initial conditions\"**: the converges rule on the half of S's "
+        '**"S converges from disadvantageous initial conditions"**: the converges rule on the half of S\'s '
         "seeds (n // 2, ties by seed) whose *initial policy* (the step-0 networks, rebuilt from the seed and "
         "evaluated by `kuka_mjx.evaluate --initial` into initial.json) scores least.",
         lambda s: f"{s.a[0]}{_g(s)}'s worst-starting seeds converge",

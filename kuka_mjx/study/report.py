@@ -85,7 +85,7 @@ entry: its parts, each one rule on named scenarios); the statistics are `kuka_mj
   seed of the scenario has one at its final step (600 episodes at `--episodes 20`), else from the
   run's last training evaluation; the *source* column says which.
 - *A seed converges* when its final success is >= the level ({SUCCESS_MIN}; every verdict is also
-  shown at {' / '.join(map(str, SENSITIVITY))}) **and** its training curve (all robots: a group's 10-50
+  shown at {" / ".join(map(str, SENSITIVITY))}) **and** its training curve (all robots: a group's 10-50
   episodes per evaluation are too few to date a plateau) has plateaued: the mean of the last
   {LAST_FRACTION:.0%} of the training evaluations exceeds the mean of the {LAST_FRACTION:.0%} before by less than
   {PLATEAU_RISE} (about twice the standard error of that difference under the binomial noise of 60-episode

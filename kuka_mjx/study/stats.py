@@ -72,9 +72,7 @@ class Method:
 _EXPANDED = "expanded for small samples (read at 1 - 2 Phi(-sqrt(n/(n-1)) t(0.975, n-1)): 98.3 % at 10 seeds)"
 MEAN = Method(f"rliable stratified percentile bootstrap over seeds, {_EXPANDED}")
 DIFF = Method(f"two-sample stratified percentile bootstrap (scipy.stats.bootstrap), {_EXPANDED}")
-PAIRED = Method(
-    f"seed-paired percentile bootstrap of the per-seed differences (scipy.stats.bootstrap), {_EXPANDED}"
-)
+PAIRED = Method(f"seed-paired percentile bootstrap of the per-seed differences (scipy.stats.bootstrap), {_EXPANDED}")
 RATE = Method("Wilson score interval (scipy.stats.binomtest)")
 CROSSING = Method(
     "percentile bootstrap over seeds of where the mean curve crosses the threshold (the seeds resampled together "

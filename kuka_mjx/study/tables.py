@@ -266,9 +266,7 @@ def claims_table(results: Sequence[ClaimResult]) -> list[str]:
             + f": {p.evidence}"
             for p in c.parts
         )
-        out.append(
-            f"| {c.id} | {c.statement} | {tested} | {evidence} | **{c.verdict}** | {c.holm} | {c.uncorrected} |"
-        )
+        out.append(f"| {c.id} | {c.statement} | {tested} | {evidence} | **{c.verdict}** | {c.holm} | {c.uncorrected} |")
     out += [
         "",
         f"Intervals: differences, {stats.PAIRED.caption()} (*paired*: the same seeds in both arms) or "

@@ -115,6 +115,19 @@ class PPO:
     def init(self, rng: jax.Array, perturbations: pert.Perturbation) -> TrainState:
         """A fresh run: new networks, new episodes for every robot."""
         k_policy, k_value, k_env, rng = jax.random.split(rng, 4)
+        params, opt_state, normalizer = self._init_learner(k_policy, k_value)
+        return TrainState(
+            params=params,
+            opt_state=opt_state,
+            normalizer=normalizer,
+            env_state=training_env(self.env, perturbations).reset(k_env),
+            rng=rng,
+            env_steps=jnp.zeros((), jnp.int32),
+            updates=jnp.zeros((), jnp.int32),
+        )
+
+    def _init_learner(self, k_policy: jax.Array, k_value: jax.Array) -> tuple[Any, optax.OptState, Any]:
+        """New networks, their optimiser state and an empty observation normaliser."""
         params = ppo_losses.PPONetworkParams(
             policy=self.networks.policy_network.init(k_policy),
             value=self.networks.value_network.init(k_value),
@@ -123,15 +136,7 @@ class PPO:
         # checkpoint restores) make them strong, which would compile the step twice.
         params = _strong(params)
         obs_spec = specs.Array((self.env.observation_size,), jnp.dtype("float32"))
-        return TrainState(
-            params=params,
-            opt_state=self.optimizer.init(params),
-            normalizer=_strong(running_statistics.init_state(obs_spec)),
-            env_state=training_env(self.env, perturbations).reset(k_env),
-            rng=rng,
-            env_steps=jnp.zeros((), jnp.int32),
-            updates=jnp.zeros((), jnp.int32),
-        )
+        return params, self.optimizer.init(params), _strong(running_statistics.init_state(obs_spec))
 
     # -- training -----------------------------------------------------------------
 
@@ -155,7 +160,21 @@ class PPO:
         cfg = self.config
         rng, k_collect, k_sgd = jax.random.split(ts.rng, 3)
         policy = self.make_policy((ts.normalizer, ts.params.policy))
-        env = training_env(self.env, perturbations_of(ts.env_state))
+        env_state, data, env_metrics = self._collect(ts.env_state, policy, k_collect)
+        # (unrolls, robots, time, ...) -> (unrolls * robots, time, ...): row r is robot r % robots.
+        rows = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+        robot_weight = losses.group_weights(perturbations_of(ts.env_state).perturbed, cfg.group_weighting)
+        row_weight = jnp.tile(robot_weight, cfg.unrolls_per_update)
+        params, opt_state, normalizer, metrics = self._learn(
+            ts.params, ts.opt_state, ts.normalizer, rows, row_weight, ts.env_steps, k_sgd
+        )
+        return self._advance(ts, (params, opt_state, normalizer), env_state, rng, data, metrics, env_metrics)
+
+    def _collect(self, env_state: Any, policy: Any, key: jax.Array) -> tuple[Any, Any, dict[str, jax.Array]]:
+        """`unrolls_per_update` unrolls of every robot under `policy`: the next env state, the
+        transitions as (unrolls, robots, time, ...) and the env's metrics of every step."""
+        cfg = self.config
+        env = training_env(self.env, perturbations_of(env_state))
 
         def collect(carry: tuple[Any, jax.Array], _: None) -> tuple[tuple[Any, jax.Array], Any]:
             env_state, key = carry
@@ -166,16 +185,27 @@ class PPO:
             return (env_state, key), (data, env_state.metrics)
 
         (env_state, _), (data, env_metrics) = jax.lax.scan(
-            collect, (ts.env_state, k_collect), None, length=cfg.unrolls_per_update
+            collect, (env_state, key), None, length=cfg.unrolls_per_update
         )
-        # (unrolls, time, robots, ...) -> (unrolls * robots, time, ...): one sequence per row.
-        data = jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data)
-        data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
+        return env_state, jax.tree.map(lambda x: jnp.swapaxes(x, 1, 2), data), env_metrics
+
+    def _learn(
+        self,
+        params: Any,
+        opt_state: optax.OptState,
+        normalizer: Any,
+        data: Any,
+        row_weight: jax.Array,
+        env_steps: jax.Array,
+        key: jax.Array,
+    ) -> tuple[Any, optax.OptState, Any, dict[str, jax.Array]]:
+        """Several epochs of minibatch SGD on sequences `data` (rows, time, ...), each row weighing
+        `row_weight` (read only by group_weighting "balanced"); then the normaliser takes them in."""
+        cfg = self.config
         if not cfg.recompute_advantages:  # advantages once, then minibatches of single transitions
-            data = losses.with_advantages(self.networks, cfg, ts.params, ts.normalizer, data)
-            if cfg.group_weighting == "balanced":  # row r is robot r % robots (unroll-major)
-                robot_weight = losses.group_weights(perturbations_of(ts.env_state).perturbed, cfg.group_weighting)
-                weight = jnp.tile(robot_weight, cfg.unrolls_per_update)[:, None] * jnp.ones_like(data.reward)
+            data = losses.with_advantages(self.networks, cfg, params, normalizer, data)
+            if cfg.group_weighting == "balanced":
+                weight = row_weight[:, None] * jnp.ones_like(data.reward)
                 data = data._replace(extras={**data.extras, "weight": weight})
             data = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
 
@@ -187,16 +217,30 @@ class PPO:
 
         scale = jnp.ones((), jnp.float32)
         if cfg.anneal_learning_rate:
-            scale = jnp.maximum(1.0 - ts.env_steps.astype(jnp.float32) / self.total_env_steps, 0.0)
+            scale = jnp.maximum(1.0 - env_steps.astype(jnp.float32) / self.total_env_steps, 0.0)
 
         (opt_state, params, _), metrics = jax.lax.scan(
-            epoch, (ts.opt_state, ts.params, ts.normalizer), jax.random.split(k_sgd, cfg.update_epochs)
+            epoch, (opt_state, params, normalizer), jax.random.split(key, cfg.update_epochs)
         )
         # Updated after SGD so the KL of the adaptive schedule compares like with like.
-        normalizer = running_statistics.update(ts.normalizer, data.observation)
+        normalizer = running_statistics.update(normalizer, data.observation)
+        return params, opt_state, normalizer, jax.tree.map(jnp.mean, metrics)
+
+    def _advance(
+        self,
+        ts: TrainState,
+        learner: tuple[Any, optax.OptState, Any],
+        env_state: Any,
+        rng: jax.Array,
+        data: Any,
+        metrics: dict[str, jax.Array],
+        env_metrics: dict[str, jax.Array],
+    ) -> tuple[TrainState, dict[str, jax.Array]]:
+        """The state after one update, and the update's metrics with the episodes it finished."""
+        params, opt_state, normalizer = learner
         done = env_metrics["episode_done"]
         metrics = {
-            **jax.tree.map(jnp.mean, metrics),
+            **metrics,
             "train_episode_score": (env_metrics["episode_score"] * done).sum() / jnp.maximum(done.sum(), 1),
             "train_success": (env_metrics["success"] * done).sum() / jnp.maximum(done.sum(), 1),
             "nonfinite_resets": env_metrics["nonfinite"].sum(),
@@ -269,3 +313,7 @@ class PPO:
             perturbations = perturbations_of(ts.env_state)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
         return run_episodes(self.env, perturbations, rng, self.eval_episodes, lambda state: policy(state.obs, rng)[0])
+
+    def policies(self, ts: TrainState) -> dict[str, tuple[Any, Any]]:
+        """The deterministic policy to export, as (policy params, normaliser): one, shared, named ""."""
+        return {"": (ts.params.policy, ts.normalizer)}

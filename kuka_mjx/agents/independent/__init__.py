@@ -1,0 +1,1 @@
+"""Independent learners: one PPO policy per robot, nothing shared (train.py)."""
