@@ -101,3 +101,28 @@ def test_the_scripted_limit_is_a_row_of_its_kinds_table(tmp_path):
     assert dose.limits(tmp_path) == {("OF", 0.008): (0.5, 600)}
     line = next(x for x in dose.render(tmp_path, reps=200, figures=False).splitlines() if "scripted limit" in x)
     assert line.endswith("0.50 [0.46, 0.54] (600 ep.) | — |"), line
+
+
+def test_controls_are_their_own_cells_and_a_table_beside_the_shared_policy(tmp_path):
+    """Control runs (`-alone`, `-independent` before the seed) never pool with the shared run they
+    control, stay out of the phase map, and fill the controls table with the all-perturbed cell."""
+    runs = _grid(np.random.default_rng(3), seeds=4)
+    m = MAGS[2]
+    runs |= {f"OF5-m{m:g}-alone-s{k}": (math.nan, 0.80) for k in range(4)}
+    runs |= {f"OF5-m{m:g}-independent-s{k}": (0.30, 0.20) for k in range(4)}
+    runs |= {f"OF30-m{m:g}-s{k}": (math.nan, 0.75) for k in range(4)}
+    _write(tmp_path, runs)
+    _, found = dose.cells(tmp_path)
+    by = {(c.count, c.magnitude, c.control): c for c in found}
+    assert np.allclose(by[(5, m, "alone")].success["perturbed"], 0.80)
+    assert np.allclose(by[(5, m, "independent")].success["clean"], 0.30)
+    assert not np.allclose(by[(5, m, None)].success["perturbed"], 0.80)  # the shared cell is the grid's own
+    text = dose.render(tmp_path, reps=200, figures=False)
+    table = text[text.index("## Controls") :]
+    assert "| shared | alone | independent | all perturbed | limit |" in table
+    row = next(x for x in table.splitlines() if x.startswith(f"| OF5 at {m:g} m | perturbed |"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[3].startswith("0.80 [0.80, 0.80] (4)") and cells[4].startswith("0.20")
+    assert cells[5].startswith("0.75")  # the all-perturbed cell: OF30 at the same magnitude
+    assert dose.parse_run(f"OF5-m{m:g}-alone-total-s3") == dose.GridRun("OF", 5, m, "alone-total", 3)
+    assert dose.parse_run("base-independent-s0").control == "independent" and dose.parse_run("IV25-s0") is None

@@ -21,7 +21,7 @@ import pytest
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.runs.metrics import LOSS_FIELDS
-from kuka_mjx.study import report, sweep
+from kuka_mjx.study import report, results, sweep
 from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY, TINY_STEPS
 from tests.helpers import tensorboard_scalars
@@ -300,6 +300,36 @@ def test_grid_spec_builds_geometric_magnitudes_for_each_count():
     assert runs[0].name == "OF5-m0.00025-s3" and runs[0].config.magnitude == 0.00025
     assert sweep.RUN_DIR.match("OF5-m0.00025-s3")["magnitude"] == "0.00025"
     assert sweep.RUN_DIR.match("OF25-multi-s0")["scenario"] == "OF25-multi"
+
+
+def test_controls_plan_their_own_runs_beside_the_shared_ones():
+    """alone: the perturbed robots as a team, the same steps per robot (or in all, alone-total);
+    independent: the same run with one policy per robot. Each under its own name, batched apart."""
+    base = dataclasses.replace(tiny("base", 0), robots=30, total_steps=2_400_000, eval_every=480_000)
+    runs = sweep.plan(base, ["base", ("OF5", 0.005), ("OF30", 0.005)], [0, 1], Path("o"),
+                      sweep.parse_controls("alone,alone-total,independent"))  # fmt: skip
+    by = {r.name: r.config for r in runs}
+    alone, total, indep = by["OF5-m0.005-alone-s1"], by["OF5-m0.005-alone-total-s1"], by["OF5-m0.005-independent-s1"]
+    assert (alone.robots, alone.total_steps, alone.eval_every) == (5, 400_000, 80_000)
+    assert (total.robots, total.total_steps) == (5, 2_400_000)
+    assert alone.make_scenario().group_sizes == {"all": 5, "clean": 0, "perturbed": 5}
+    assert dataclasses.replace(indep, agent="ppo") == by["OF5-m0.005-s1"] and indep.agent == "independent"
+    # alone has no meaning for base (no perturbed robot) nor OF30 (no clean one): not planned
+    assert not any(n.startswith(("base-alone", "OF30-m0.005-alone")) for n in by)
+    assert "base-independent-s0" in by and "OF30-m0.005-independent-s0" in by
+    assert all(sweep.RUN_DIR.match(n) for n in by)
+    assert len({r.config.static_key() for g in sweep.make_groups(runs, None) for r in g[:1]}) == len(
+        sweep.make_groups(runs, None)
+    )  # one static config per program
+    with pytest.raises(sweep.SweepError, match="--controls"):
+        sweep.parse_controls("alone,together")
+
+
+def test_the_report_pools_a_control_apart_from_the_run_it_controls():
+    config = tiny("OF5", 0)
+    shared = results.RunData("OF5-s0", config, True, {})
+    alone = results.RunData("OF5-alone-s0", dataclasses.replace(config, robots=5), True, {})
+    assert results.run_key(shared) == "OF5" and results.run_key(alone) == "OF5-alone"
 
 
 @pytest.mark.parametrize(

@@ -40,12 +40,37 @@ from kuka_mjx.runs.config import RunError, config_from_json, is_complete
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import stats
+from kuka_mjx.study.controls import CONTROLS
+from kuka_mjx.study.sweep import RUN_DIR
 
 DOSE_FILE = "dose.json"
 BREAK_DROP = 0.05  # a group is broken where its success falls this far below base's
 GROUPS = ("clean", "perturbed")
-_GRID_RUN = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)-m(?P<magnitude>[0-9.]+)-s(?P<seed>[0-9]+)$")
-_BASE_RUN = re.compile(r"^base-s(?P<seed>[0-9]+)$")
+_KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
+
+
+@dataclasses.dataclass(frozen=True)
+class GridRun:
+    """What a grid sweep's run directory name says: base (kind None) or a grid cell, maybe a control."""
+
+    kind: str | None
+    count: int
+    magnitude: float
+    control: str | None
+    seed: int
+
+
+def parse_run(name: str) -> GridRun | None:
+    """A grid sweep's run name (sweep.RUN_DIR): `base-s0`, `OF5-m0.005-s0`, `OF5-m0.005-alone-s0`; else None."""
+    m = RUN_DIR.match(name)
+    if m is None:
+        return None
+    if m["scenario"] == "base" and m["magnitude"] is None:
+        return GridRun(None, 0, 0.0, m["control"], int(m["seed"]))
+    kc = _KIND_COUNT.match(m["scenario"])
+    if kc is None or m["magnitude"] is None:
+        return None
+    return GridRun(kc["kind"], int(kc["count"]), float(m["magnitude"]), m["control"], int(m["seed"]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,11 +82,12 @@ class Cell:
     magnitude: float
     seeds: tuple[int, ...]
     success: dict[str, np.ndarray]
+    control: str | None = None  # study.controls: None is the shared policy itself
 
 
 def grid_runs(results: Path) -> list[Path]:
     """The complete grid and base runs under `results`, by name."""
-    named = [p for p in sorted(results.iterdir()) if _GRID_RUN.match(p.name) or _BASE_RUN.match(p.name)]
+    named = [p for p in sorted(results.iterdir()) if parse_run(p.name) is not None]
     return [p for p in named if p.is_dir() and is_complete(p)]
 
 
@@ -76,14 +102,18 @@ def evaluate(
     todo = [p for p in grid_runs(results) if p.name not in done]
     log(f"dose: {len(done)} run(s) evaluated already, {len(todo)} to evaluate ({episodes} episodes per robot)")
     for i, run in enumerate(todo, 1):
-        columns: list[tuple[str, float | None]] = [("base", None)]
-        m = _GRID_RUN.match(run.name)
-        if m is not None:  # every robot under the run's error: the perturbed group's condition
-            columns.append((f"{m['kind']}{config_from_json(run).robots}", float(m["magnitude"])))
-        (matrix,) = evaluate_matrix([run], episodes, seed, columns)
-        row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
-        for g, col in zip(GROUPS, matrix):
-            row[g] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
+        g = parse_run(run.name)
+        assert g is not None  # grid_runs keeps only these
+        if g.control is not None:  # each robot's policy under its own error, as trained
+            row = _evaluate_control(run, episodes, seed)
+        else:
+            columns: list[tuple[str, float | None]] = [("base", None)]
+            if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
+                columns.append((f"{g.kind}{config_from_json(run).robots}", g.magnitude))
+            (matrix,) = evaluate_matrix([run], episodes, seed, columns)
+            row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
+            for group, col in zip(GROUPS, matrix):
+                row[group] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
         rows = [r for r in rows if r["run"] != run.name] + [row]
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
         log(f"[{i}/{len(todo)}] {run.name}: " + "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row))
@@ -93,17 +123,32 @@ def evaluate(
     return path
 
 
+def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
+    """A control run on its own robots and errors: a policy per robot (independent) or a team that
+    is all perturbed (alone) cannot be moved onto other robots. Episodes per robot are raised so
+    its smallest group gets as many episodes as a shared run's (`episodes` x 30)."""
+    config = config_from_json(run)
+    sizes = [n for n in config.make_scenario().group_sizes.values() if n > 0]
+    per_robot = math.ceil(episodes * pert.DEFAULT_ROBOTS / min(sizes))
+    (matrix,) = evaluate_matrix([run], per_robot, seed, [None])
+    row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
+           "control_episodes_per_robot": per_robot}  # fmt: skip
+    for group in GROUPS:
+        row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
+    return row
+
+
 def _evaluate_limits(
     results: Path, rows: list[dict], episodes: int, seed: int, log: Callable[[str], None]
 ) -> list[dict]:
     """The scripted physical limit (envs/scripted.py) at every (kind, magnitude) of the grid: every
     robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`."""
-    grid = [(p, m) for p in grid_runs(results) if (m := _GRID_RUN.match(p.name)) is not None]
+    grid = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
     todo = {}
-    for run, m in grid:
-        name = f"limit-{m['kind']}-m{m['magnitude']}"
+    for run, g in grid:
+        name = f"limit-{g.kind}-m{pert.magnitude_text(g.magnitude)}"
         if not any(r["run"] == name and r["episodes_per_robot"] == episodes and r["seed"] == seed for r in rows):
-            todo.setdefault(name, (run, m["kind"], float(m["magnitude"])))
+            todo.setdefault(name, (run, g.kind, g.magnitude))
     if not todo:
         return rows
     config = config_from_json(next(iter(todo.values()))[0])
@@ -138,20 +183,27 @@ def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
     """(base's clean success by seed, every grid cell) from RESULTS/dose.json."""
     robots = {p.name: config_from_json(p).robots for p in grid_runs(results)}
     base: dict[int, float] = {}
-    by_cell: dict[tuple[str, int, float], dict[int, dict[str, float]]] = {}
+    by_cell: dict[tuple[str, int, float, str | None], dict[int, dict[str, float]]] = {}
     for r in _read(results / DOSE_FILE):
-        if (b := _BASE_RUN.match(r["run"])) is not None:
-            base[int(b["seed"])] = float(r["clean"]["success"])
-        elif (m := _GRID_RUN.match(r["run"])) is not None:
-            key = (m["kind"], int(m["count"]), float(m["magnitude"]))
-            # a group with no robots in training (count 30: no clean robot) reports nothing
-            clean = math.nan if int(m["count"]) >= robots.get(r["run"], pert.DEFAULT_ROBOTS) else r["clean"]["success"]
-            by_cell.setdefault(key, {})[int(m["seed"])] = {"clean": clean, "perturbed": r["perturbed"]["success"]}
+        g = parse_run(r["run"])
+        if g is None:
+            continue
+        if g.kind is None:
+            if g.control is None:
+                base[g.seed] = float(r["clean"]["success"])
+            continue
+        clean = float(r["clean"]["success"])
+        if g.control is None and g.count >= robots.get(r["run"], pert.DEFAULT_ROBOTS):
+            clean = math.nan  # no clean robot in training (count 30): the clean condition says nothing of it
+        key = (g.kind, g.count, g.magnitude, g.control)
+        by_cell.setdefault(key, {})[g.seed] = {"clean": clean, "perturbed": float(r["perturbed"]["success"])}
     out = []
-    for (kind, count, magnitude), by_seed in sorted(by_cell.items()):
+    for (kind, count, magnitude, control), by_seed in sorted(
+        by_cell.items(), key=lambda kv: (*kv[0][:3], kv[0][3] or "")
+    ):  # noqa: E501
         seeds = tuple(sorted(by_seed))
         success = {g: np.array([by_seed[k][g] for k in seeds]) for g in GROUPS}
-        out.append(Cell(kind, count, magnitude, seeds, success))
+        out.append(Cell(kind, count, magnitude, seeds, success, control))
     return base, out
 
 
@@ -244,12 +296,15 @@ def _unit(kind: str) -> str:
 
 def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     """The text of RESULTS/DOSE.md; the phase maps are written beside it unless `figures` is False."""
-    base, found = cells(results)
+    base, every = cells(results)
+    found = [c for c in every if c.control is None]  # the shared policy's: the maps and breaking magnitudes
     if not found:
         raise RunError(f"{results / DOSE_FILE} holds no grid run (run `python -m sweeps.dose evaluate` first)")
     rows = _rows(found)
     limit = limits(results)
-    est = stats.estimates({(c.kind, c.count, c.magnitude, g): c.success[g] for c in found for g in GROUPS}, reps)
+    est = stats.estimates(
+        {(c.kind, c.count, c.magnitude, c.control, g): c.success[g] for c in every for g in GROUPS}, reps
+    )
     base_est = stats.estimates({"base": np.array([base[k] for k in sorted(base)])}, reps)["base"]["mean"]
     out = [
         f"# Dose-response: {results.name}",
@@ -273,7 +328,9 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
             for g in GROUPS:
                 by_mag = {c.magnitude: c for c in row}
                 cell_text = [
-                    (est[(kind, count, m, g)]["mean"].text(".2f") + f" ({len(by_mag[m].seeds)})") if m in by_mag else ""
+                    est[(kind, count, m, None, g)]["mean"].text(".2f") + f" ({len(by_mag[m].seeds)})"
+                    if m in by_mag
+                    else ""
                     for m in mags
                 ]
                 if all(t.startswith("—") or not t for t in cell_text):
@@ -292,7 +349,49 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
             png = _phase_map(results, kind, rows, est)
             caption = f"*{png.stem}: mean success per group and its interval; {stats.MEAN.caption()}.*"
             out += [f"![{png.stem}]({png.name})", "", caption, ""]
+    out += _controls_table(every, est, limit)
     return "\n".join(out)
+
+
+def _controls_table(every: Sequence[Cell], est: dict, limit: dict) -> list[str]:
+    """Shared vs each control (study.controls) vs all perturbed vs the scripted limit, for the perturbed
+    group of every (kind, count, magnitude) that has a control, and the clean group beside it."""
+    controlled = sorted({(c.kind, c.count, c.magnitude) for c in every if c.control is not None})
+    if not controlled:
+        return []
+    have = [k for k in CONTROLS if any(c.control == k for c in every)]
+
+    def cell(kind: str, count: int, magnitude: float, control: str | None, group: str) -> str:
+        e = est.get((kind, count, magnitude, control, group), {}).get("mean")
+        return "" if e is None or math.isnan(e.value) else f"{e.text('.2f')} ({e.n})"
+
+    out = [
+        "## Controls",
+        "",
+        "Success of the perturbed group (and of the clean one beside it), mean over seeds "
+        f"[{stats.MEAN.caption()}] (seeds). *shared*: the grid's run; "
+        + "; ".join(f"*{k}*: {CONTROLS[k]}" for k in have)
+        + f"; *all perturbed*: the grid's count of {pert.DEFAULT_ROBOTS} at that magnitude; *limit*: the scripted "
+        f"controller [{stats.RATE.caption()}]. A control is evaluated on its own robots and errors, at least as many "
+        "episodes per group as a shared run's.",
+        "",
+        "| cell | group | shared | " + " | ".join(have) + " | all perturbed | limit |",
+        "|---|---|---|" + "---|" * len(have) + "---|---|",
+    ]
+    for kind, count, m in controlled:
+        p, n = limit.get((kind, m), (math.nan, 0))
+        lo, hi = stats.wilson(p, n) if n else (math.nan, math.nan)
+        limit_text = f"{p:.2f} [{lo:.2f}, {hi:.2f}] ({n} ep.)" if n else ""
+        name = f"{kind}{count} at {m:g} {_unit(kind)}".rstrip()
+        for g in GROUPS:
+            controls = [cell(kind, count, m, k, g) for k in have]
+            every_text = cell(kind, pert.DEFAULT_ROBOTS, m, None, g) if g == "perturbed" else ""
+            shared = cell(kind, count, m, None, g)
+            if not shared and not any(controls):
+                continue
+            tail = [every_text, limit_text if g == "perturbed" else ""]
+            out.append(f"| {name} | {g} | {shared} | " + " | ".join(controls + tail) + " |")
+    return out + [""]
 
 
 def _phase_map(results: Path, kind: str, rows: dict[tuple[str, int], list[Cell]], est: dict) -> Path:
@@ -309,7 +408,7 @@ def _phase_map(results: Path, kind: str, rows: dict[tuple[str, int], list[Cell]]
         grid = np.full((len(counts), len(mags)), np.nan)
         for i, n in enumerate(counts):
             for j, m in enumerate(mags):
-                e = est.get((kind, n, m, g), {}).get("mean")
+                e = est.get((kind, n, m, None, g), {}).get("mean")
                 if e is not None and math.isfinite(e.value):
                     grid[i, j] = e.value
                     ax.text(j, i, f"{e.value:.2f}\n[{e.low:.2f}, {e.high:.2f}]", ha="center", va="center", fontsize=7)

@@ -19,6 +19,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.study import stats
+from kuka_mjx.study.controls import control_of
 
 GROUPS = ("all", "clean", "perturbed")
 
@@ -247,6 +248,13 @@ def scenario_key(config: TrainConfig) -> str:
     return f"{config.scenario}-m{pert.magnitude_text(config.magnitude)}"
 
 
+def run_key(run: RunData) -> str:
+    """What a summary pools `run` into: its scenario_key, with the control it was planned as
+    (study.controls: `OF5-m0.005-alone`), so a control never pools with the run it controls."""
+    control = control_of(run.name, run.config.seed)
+    return scenario_key(run.config) + (f"-{control}" if control else "")
+
+
 def summarize(runs: Sequence[RunData], evals: dict[str, dict] | None = None) -> dict[str, Summary]:
     """Complete runs grouped by scenario (paper order first, then the rest by name).
 
@@ -257,7 +265,7 @@ def summarize(runs: Sequence[RunData], evals: dict[str, dict] | None = None) -> 
     by_scenario: dict[str, list[RunData]] = {}
     for r in runs:
         if r.complete and (r.has_curves or r.name in evals):
-            by_scenario.setdefault(scenario_key(r.config), []).append(r)
+            by_scenario.setdefault(run_key(r), []).append(r)
     out = {}
     for s in paper_order(set(by_scenario)):
         rs = sorted(by_scenario[s], key=lambda r: r.config.seed)

@@ -56,10 +56,14 @@ from kuka_mjx.runs.rundir import (
     remove_run_files,
     write_atomic,
 )
+from kuka_mjx.study.controls import CONTROLS, ControlError, control_config
 from kuka_mjx.study.results import scenario_key
 
 # `<scenario>[-m<magnitude>]-s<seed>`: '+' joins terms (IF5+EF5); -m names a grid run's magnitude
-RUN_DIR = re.compile(r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?-s(?P<seed>[0-9]+)$")
+RUN_DIR = re.compile(
+    r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?"
+    rf"(?:-(?P<control>{'|'.join(sorted(CONTROLS, key=len, reverse=True))}))?-s(?P<seed>[0-9]+)$"
+)
 # What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
 # kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json); anything else makes a
 # directory "not a sweep".
@@ -144,23 +148,46 @@ class Run:
         return self.config.num_updates * self.config.steps_per_update
 
 
-def run_name(config: TrainConfig) -> str:
-    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude: the
-    report's summary key (what it pools seeds over) and the seed."""
-    return f"{scenario_key(config)}-s{config.seed}"
+def run_name(config: TrainConfig, control: str | None = None) -> str:
+    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude, with
+    `-<control>` before the seed for a control run (study.controls): the report's summary key (what
+    it pools seeds over) and the seed."""
+    return f"{scenario_key(config)}{f'-{control}' if control else ''}-s{config.seed}"
 
 
 def plan(
-    base: TrainConfig, scenarios: Sequence[str | tuple[str, float | None]], seeds: Sequence[int], out: Path
+    base: TrainConfig,
+    scenarios: Sequence[str | tuple[str, float | None]],
+    seeds: Sequence[int],
+    out: Path,
+    controls: Sequence[str] = (),
 ) -> list[Run]:
-    """Every (scenario, seed) run of the sweep, scenario-major; a scenario may be (name, magnitude)."""
+    """Every (scenario, seed) run of the sweep, scenario-major; a scenario may be (name, magnitude).
+    Each of `controls` adds its run of every run it applies to (study.controls), after all the
+    shared runs: alone skips runs with no clean or no perturbed robot."""
     runs = []
     for s in scenarios:
         name, magnitude = (s, base.magnitude) if isinstance(s, str) else s
         for k in seeds:
             config = dataclasses.replace(base, scenario=name, magnitude=magnitude, seed=k)
             runs.append(Run(config, out / run_name(config)))
+    for control in controls:
+        for r in list(runs[: len(scenarios) * len(seeds)]):
+            try:
+                config = control_config(r.config, control)
+            except ControlError:
+                continue
+            runs.append(Run(config, out / run_name(config, control)))
     return runs
+
+
+def parse_controls(spec: str | None) -> list[str]:
+    """`--controls alone,independent` (study.controls.CONTROLS)."""
+    names = [] if spec is None else [c.strip() for c in spec.split(",")]
+    bad = [c for c in names if c not in CONTROLS]
+    if bad or (spec is not None and not names):
+        raise SweepError(f"bad --controls {spec!r}: expected a comma list of {', '.join(CONTROLS)}")
+    return list(dict.fromkeys(names))
 
 
 GRID_COUNTS = (5, 15, 30)  # perturbed robots per grid scenario: a minority, half, all (of 30)
@@ -618,6 +645,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=",".join(map(str, GRID_COUNTS)),
         help=f"perturbed robots per --magnitudes-grid scenario (default {','.join(map(str, GRID_COUNTS))})",
     )
+    p.add_argument(
+        "--controls",
+        help="also train each run's controls, a comma list of: "
+        + "; ".join(f"{k} ({v})" for k, v in CONTROLS.items())
+        + "; runs are named <scenario>[-m<magnitude>]-<control>-s<seed>",
+    )
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
     options.add_run_options(p)
@@ -690,7 +723,7 @@ def _main(argv: list[str] | None) -> int:
         else:
             check_out_dir(args.out)
         run_io.check_writable_dir(args.out, "--out")
-        runs = plan(base, scenarios, seeds, args.out)
+        runs = plan(base, scenarios, seeds, args.out, parse_controls(args.controls))
         for r in runs:
             r.config.check()
         if not args.compare_sequential:

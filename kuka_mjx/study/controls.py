@@ -1,0 +1,62 @@
+"""The dose-response study's controls: what the shared policy's perturbed robots would do without
+the clean ones, or without sharing (issue 26).
+
+Each control turns a run of the shared policy into another run, named after it with the control's
+name before the seed (`OF5-m0.005-alone-s0`), so a sweep plans, batches and resumes it like any run
+and the reports keep it apart from the run it controls:
+
+  alone        the perturbed robots as a team of their own (robots = the scenario's count), each
+               robot getting as many env steps as in the shared run: what they learn without the
+               clean robots when they are not starved of their own experience either
+  alone-total  the same team with the shared run's env steps in all (6x per robot for 5 of 30):
+               what the minority learns with every sample the shared run spent
+  independent  the shared run's robots and budget, one policy per robot (agent "independent"):
+               what no sharing at all gives each robot
+
+The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
+controller (kuka_mjx.envs.scripted), neither trained here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from kuka_mjx.runs.config import TrainConfig
+
+CONTROLS: dict[str, str] = {
+    "alone": "the perturbed robots alone, the shared run's env steps per robot",
+    "alone-total": "the perturbed robots alone, the shared run's env steps in all",
+    "independent": "the shared run's robots and budget, one policy per robot",
+}
+
+
+class ControlError(ValueError):
+    """A control that does not apply to a run (alone of a run without perturbed robots)."""
+
+
+def control_config(config: TrainConfig, control: str) -> TrainConfig:
+    """The run that controls `config` (a shared-policy run) as `control` says."""
+    if control == "independent":
+        return dataclasses.replace(config, agent="independent")
+    if control not in CONTROLS:
+        raise ControlError(f"unknown control {control!r}; expected one of {', '.join(CONTROLS)}")
+    team = config.make_scenario().group_sizes["perturbed"]
+    if team == 0:
+        raise ControlError(f"{config.scenario} has no perturbed robots to train alone")
+    if team == config.robots:  # the run is its own alone control already
+        raise ControlError(f"{config.scenario} perturbs all {config.robots} robots: it is its own '{control}'")
+    alone = dataclasses.replace(config, robots=team)
+    if control == "alone-total":
+        return alone
+    share = team / config.robots  # the same steps per robot: the budget and the evaluation spacing shrink alike
+    return dataclasses.replace(
+        alone,
+        total_steps=max(1, round(config.total_steps * share)),
+        eval_every=max(1, round(config.eval_every * share)),
+    )
+
+
+def control_of(name: str, seed: int) -> str | None:
+    """The control a run directory named `name` (of seed `seed`) was planned as, or None."""
+    stem = name.removesuffix(f"-s{seed}")
+    return next((c for c in sorted(CONTROLS, key=len, reverse=True) if stem.endswith(f"-{c}")), None)
