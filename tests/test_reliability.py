@@ -620,7 +620,7 @@ def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_rer
     worker's run directory runs out of space. It used to delete the run's marker (and lock)
     first: the rerun then refused the directory. Where mounting is not allowed, the unpack's
     writes raise ENOSPC instead."""
-    monkeypatch.setattr(sweep.concurrent.futures, "ProcessPoolExecutor", _InThreads)
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InThreads)
     argv = [*_sweep_args(tmp_path / "disk" / "results"), "--backend", "processes", "--workers", "1"]
     run = tmp_path / "disk" / "results" / "IF2-s0"
     real_extract = tarfile.TarFile.extract

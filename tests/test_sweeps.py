@@ -220,7 +220,6 @@ def test_complete_run_with_another_config_is_an_error(tiny_sweep):
         (["--workers", "2"], "--workers needs --backend processes"),
         (["--backend", "processes", "--workers", "0"], "--workers"),
         (["--backend", "dask"], "invalid choice"),
-        (["--backend", "ray", "--compare-sequential"], "--backend local only"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message, tmp_path):

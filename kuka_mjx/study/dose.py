@@ -41,7 +41,7 @@ from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import stats
 from kuka_mjx.study.controls import CONTROLS
-from kuka_mjx.study.sweep import RUN_DIR
+from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
 BREAK_DROP = 0.05  # a group is broken where its success falls this far below base's
