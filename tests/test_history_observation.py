@@ -15,6 +15,8 @@ from kuka_mjx.deploy import rollout
 from kuka_mjx.runs.config import TrainConfig
 from tests.conftest import TINY
 
+pytestmark = pytest.mark.slow  # a program of its own (a 16-observation network): ~70 s to compile cold
+
 
 @pytest.fixture(scope="module")
 def history_run(tmp_path_factory):

@@ -95,9 +95,20 @@ def mtimes(root: Path) -> dict[str, int]:
 
 @pytest.fixture(scope="module")
 def tiny_sweep(tmp_path_factory) -> tuple[Path, str]:
-    """The tiny sweep through the CLI, batched: 2 scenarios x 2 seeds in one program."""
+    """The tiny sweep through the CLI, one run per group (`--batch 1`): train.py's program, which
+    the session's tiny run compiles too, so the sweep's mechanics cost no compile of their own."""
     run_io.enable_compilation_cache()
     out = tmp_path_factory.mktemp("sweep") / "results"
+    code, stdout, stderr = cli([*SWEEP, "--batch", "1", "--out", str(out)])
+    assert code == 0, stderr
+    return out, stdout
+
+
+@pytest.fixture(scope="module")
+def batched_sweep(tmp_path_factory) -> tuple[Path, str]:
+    """The same sweep batched: 2 scenarios x 2 seeds in one program (a program of its own: slow)."""
+    run_io.enable_compilation_cache()
+    out = tmp_path_factory.mktemp("batched") / "results"
     code, stdout, stderr = cli([*SWEEP, "--out", str(out)])
     assert code == 0, stderr
     return out, stdout
@@ -131,8 +142,8 @@ def test_sweep_writes_every_run_in_train_layout_with_progress(tiny_sweep):
         s, k = name.rsplit("-s", 1)
         assert run_io.config_from_json(run) == tiny(s, int(k))
         assert [int(r["env_steps"]) for r in read_rows(run)] == TINY_STEPS
-    assert "1 group(s) of <= 4 runs" in stdout  # one program for both scenarios and both seeds
-    assert "[group 1/1] [4 runs] steps 14,400/14,400" in stdout  # train_runs' own progress lines
+    assert "4 group(s) of <= 1 runs" in stdout  # --batch 1
+    assert "[group 4/4] [OF2] steps 14,400/14,400" in stdout  # train_runs' own progress lines
     assert "runs done 4/4" in stdout and "env-steps/s" in stdout and "ETA" in stdout
 
 
@@ -151,8 +162,12 @@ def test_tensorboard_has_every_evaluation_and_no_empty_group(tiny_sweep):
     assert perturbed["perturbed_success"] == pytest.approx([float(r["perturbed_success"]) for r in rows])
 
 
-def test_batched_sweep_equals_runs_one_by_one(tiny_sweep, one_by_one):
-    out, _ = tiny_sweep
+@pytest.mark.slow  # the 4-run program: ~2 min to compile cold
+def test_batched_sweep_equals_runs_one_by_one(batched_sweep, one_by_one):
+    out, stdout = batched_sweep
+    assert "1 group(s) of <= 4 runs" in stdout  # one program for both scenarios and both seeds
+    assert "[group 1/1] [4 runs] steps 14,400/14,400" in stdout
+    assert sorted(p.name for p in out.iterdir()) == sorted(NAMES)
     for name in NAMES:
         assert_same_metrics(out / name, one_by_one / name)
     # the clean and perturbed groups really differ in what they saw: the runs are not copies
@@ -350,9 +365,11 @@ def test_bad_grid_is_one_line_exit_2(tmp_path, argv, message):
     assert not (tmp_path / "out").exists()
 
 
-def test_grid_runs_train_at_their_magnitude_in_one_program(tiny_sweep, tiny_run, tmp_path):
+@pytest.mark.slow  # the batched sweep's 4-run program
+def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_run, tmp_path):
     """IF2 at the default 5 mm, named by its magnitude, is the plain IF2 run; at 2 cm it differs. The four
-    runs share one program with the tiny sweep (magnitude is data): nothing new is compiled."""
+    runs share one program with the batched sweep (magnitude is data): nothing new is compiled."""
+    tiny_sweep = batched_sweep
     out = tmp_path / "grid"
     argv = ["--magnitudes-grid", "IF:0.005,0.02", "--counts", "2", "--seeds", "0,1", *TINY_SWEEP_ARGS]
     code, stdout, stderr = cli([*argv, "--out", str(out)])
