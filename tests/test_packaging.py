@@ -10,6 +10,7 @@ import configparser
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -61,3 +62,15 @@ def test_wheel_ships_the_mjcf_and_entry_points(tmp_path):
     module, asset, nq = out.stdout.split()
     assert Path(module).is_relative_to(site) and Path(asset).is_relative_to(site)
     assert Path(asset).name == "iiwa14_reach.xml" and nq == "7"
+
+
+def test_every_package_in_the_source_tree_is_listed_for_the_wheel():
+    """pyproject.toml lists its packages by name: a new folder (agents/<name>/) left out of that
+    list would be missing from every non-editable install."""
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("kuka_mjx", "sweeps")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert found <= listed, f"not in pyproject.toml's packages: {sorted(found - listed)}"
