@@ -27,13 +27,17 @@ from pathlib import Path
 import pytest
 
 FIXTURE = Path(__file__).parent / "data" / "tiny_metrics.csv"
-# Round one's path (`--preset legacy`: the MuJoCo-servo arm, Brax's loss with GAE recomputed in
-# every minibatch), the only run of that loss in the suite. Written on an Intel CPU at b83f426
-# and checked here on any other: the cross-CPU case itself. It goes when the preset is retired.
+# Round one's configuration (the MuJoCo-servo arm at the iiwa's rated joint speeds, Brax's loss
+# with GAE(0.95) recomputed in every minibatch of 20-step unrolls), the only run of that arm and
+# loss in the suite. Written on an Intel CPU at b83f426 and checked here on any other: the
+# cross-CPU case itself. (Its `--preset legacy` is retired; these fields are what it set.)
 LEGACY_FIXTURE = Path(__file__).parent / "data" / "tiny_metrics_legacy.csv"
 LEGACY_TINY = {
     "scenario": "IF2", "robots": 4, "total_steps": 3200, "eval_every": 1280, "eval_episodes": 1,
     "max_episode_steps": 150,
+    "arm": "dynamic", "gae_lambda": 0.95, "recompute_advantages": True,
+    "unroll_length": 20, "unrolls_per_update": 8, "update_epochs": 4, "max_learning_rate": 1e-2,
+    "anneal_learning_rate": False,
 }  # fmt: skip
 # Integers and episode counts: a float reordering cannot change them without a behaviour change
 # big enough to flip an episode's outcome, which is what this guard is for.
@@ -104,9 +108,10 @@ def test_tiny_run_matches_the_stored_run_within_tolerance(tiny_run):
 @pytest.mark.slow  # its own program (the legacy loss and arm) in a fresh process: ~35 s warm, ~130 s cold
 def test_legacy_tiny_run_matches_the_run_stored_on_another_cpu(tmp_path):
     from kuka_mjx import runs as run_io
-    from kuka_mjx.runs.config import PRESETS, TrainConfig
+    from kuka_mjx.envs.reach import JOINT_SPEEDS
+    from kuka_mjx.runs.config import TrainConfig
 
-    config = TrainConfig.of(**{**PRESETS["legacy"], **LEGACY_TINY})
+    config = TrainConfig.of(**LEGACY_TINY, max_joint_speed=JOINT_SPEEDS["rated"])
     run_io.train_runs([config], [tmp_path / "legacy"], log=lambda _: None)
     assert differences((tmp_path / "legacy" / "metrics.csv").read_text(), LEGACY_FIXTURE.read_text()) == []
 

@@ -17,7 +17,7 @@ from typing import Any
 from kuka_mjx import agents, envs, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.config import PPOConfig
-from kuka_mjx.envs.reach import JOINT_SPEEDS, ReachConfig, check_fields
+from kuka_mjx.envs.reach import ReachConfig, check_fields
 from kuka_mjx.runs.rundir import RunError  # noqa: F401 (re-exported: the runs' one error type)
 
 
@@ -138,9 +138,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
-    # The default until the rate was annealed: a constant ceiling of 1e-3 (README, "Learning":
-    # 10 seeds, min 0.91).
-    "unannealed": {"anneal_learning_rate": False},
     # Advantages normalised per robot (issue 12: a perturbed minority should not steer the policy).
     "robot-advantages": {"advantage_normalization": "robot"},
     # The perturbed group's transitions weigh as much as the clean group's (issue 12: the
@@ -148,19 +145,6 @@ PRESETS: dict[str, dict[str, Any]] = {
     "balanced-groups": {"group_weighting": "balanced"},
     # One policy per robot, nothing shared (issue 26's control: what sharing does).
     "independent": {"agent": "independent"},
-    # Round one's default (README, "Learning"): the MuJoCo-servo arm at the iiwa's rated joint
-    # speeds, Brax's loss with GAE(0.95) on 20-step unrolls, 4 epochs.
-    "legacy": {
-        "arm": "dynamic",
-        "max_joint_speed": JOINT_SPEEDS["rated"],
-        "gae_lambda": 0.95,
-        "recompute_advantages": True,
-        "unroll_length": 20,
-        "unrolls_per_update": 8,
-        "update_epochs": 4,
-        "max_learning_rate": 1e-2,
-        "anneal_learning_rate": False,
-    },
 }
 
 DEFAULT_PRESET = "default"

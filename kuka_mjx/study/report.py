@@ -96,7 +96,7 @@ entry: its parts, each one rule on named scenarios); the statistics are `kuka_mj
   `all` at 2 episodes x 30 robots). The raw std and the floor are in the learning-curve table. The training
   runs anneal the learning rate towards 0 over their last updates, which suppresses late instability by
   construction, and m = 60 episodes leave a floor of ~0.05 at success 0.8: a stability claim would need
-  unannealed runs (`--preset unannealed`) evaluated on several hundred episodes over the late window. These
+  unannealed runs (`--set anneal_learning_rate=false`) evaluated on several hundred episodes over the late window. These
   data are not that; the stability parts are tested on what there is and say so.
 - *Initial condition*: a seed's first training evaluation (after the first eval_every steps: the recorded
   state nearest the initial policy; no evaluation at step 0 is recorded). A seed *starts at a
