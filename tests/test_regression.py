@@ -25,6 +25,7 @@ import io
 from pathlib import Path
 
 import pytest
+from helpers import metric_differences, read_csv  # noqa: I001 (tests/ is on the path, as a script too)
 
 FIXTURE = Path(__file__).parent / "data" / "tiny_metrics.csv"
 # Round one's configuration (the MuJoCo-servo arm at the iiwa's rated joint speeds, Brax's loss
@@ -55,11 +56,6 @@ RTOL = 1e-3
 ATOL = 1e-5
 
 
-def read(text: str) -> tuple[list[str], list[dict[str, str]]]:
-    reader = csv.DictReader(io.StringIO(text))
-    return list(reader.fieldnames or []), list(reader)
-
-
 def scale(field: str, row: dict[str, str]) -> float:
     """The size a field's rounding error is relative to: its own value, but for a score's std
     over robots the score itself (a std of two robots' -700s is |a - b| / 2 and carries their
@@ -71,26 +67,17 @@ def scale(field: str, row: dict[str, str]) -> float:
 
 def differences(got: str, want: str) -> list[str]:
     """Every cell of `got` that differs from `want` beyond the tolerance, as readable lines."""
-    got_header, got_rows = read(got)
-    want_header, want_rows = read(want)
-    if got_header != want_header:
-        return [f"header {got_header} != {want_header}"]
-    if len(got_rows) != len(want_rows):
-        return [f"{len(got_rows)} rows != {len(want_rows)}"]
-    out = []
-    for i, (g, w) in enumerate(zip(got_rows, want_rows)):
-        for field in want_header:
-            a, b = float(g[field]), float(w[field])
-            ok = a == b if field in EXACT else abs(a - b) <= ATOL + RTOL * scale(field, w)
-            if not ok:
-                out.append(f"row {i} {field}: {g[field]} != stored {w[field]}")
-    return out
+    return metric_differences(got, want, _tolerance)
+
+
+def _tolerance(field: str, want: dict[str, str], _: int) -> tuple[float, float] | None:
+    return None if field in EXACT else (0.0, ATOL + RTOL * scale(field, want))
 
 
 def relative_spread(got: str, want: str) -> dict[str, float]:
     """Per field, the largest |got - want| / max(scale, ATOL / RTOL) over the rows."""
-    header, want_rows = read(want)
-    _, got_rows = read(got)
+    header, want_rows = read_csv(want)
+    _, got_rows = read_csv(got)
     return {
         field: max(
             abs(float(g[field]) - float(w[field])) / max(scale(field, w), ATOL / RTOL)
@@ -127,7 +114,7 @@ def test_the_same_run_twice_is_byte_identical(tiny_run, tiny_config, tmp_path):
 def test_the_guard_fails_on_a_small_change_of_behaviour():
     """A 1 % change of one score, or one more success, is caught; rounding in the 6th digit is not."""
     text = FIXTURE.read_text()
-    header, rows = read(text)
+    header, rows = read_csv(text)
 
     def written(rows: list[dict[str, str]]) -> str:
         buf = io.StringIO()

@@ -24,7 +24,7 @@ from kuka_mjx.runs.metrics import LOSS_FIELDS
 from kuka_mjx.study import report, results, sweep
 from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY, TINY_STEPS
-from tests.helpers import tensorboard_scalars
+from tests.helpers import metric_differences, tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY_SWEEP_ARGS = [
@@ -61,32 +61,28 @@ def read_rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def _tolerance(field: str, row: dict[str, str], first: bool) -> dict[str, float]:
+def _tolerance(field: str, row: dict[str, str], i: int) -> tuple[float, float] | None:
+    if field in ("env_steps", "updates"):
+        return None
     # A score's std is a difference of large sums, so float rounding (batched vs one-by-one
     # reduction order) shows in it first: 1.6e-4 relative after two updates of (64, 64) nets.
     if field.endswith("_score_std"):
-        return {"rel": 1e-3, "abs": 2e-3 * max(abs(float(row[field.removesuffix("_std")])), 1.0)}
+        return 1e-3, 2e-3 * max(abs(float(row[field.removesuffix("_std")])), 1.0)
     # The losses (added with issue 15) are minibatch means of small differences (the clipped
     # surrogate sits near 0), so reduction order moves them first: 3e-4 relative at the first
     # evaluation. Compared like the KL, with an absolute floor of 0.25 % of a typical total loss.
     if field in LOSS_FIELDS:
-        return {"rel": 5e-2, "abs": 1e-4}
-    if first:
-        return {"rel": 1e-4, "abs": 1e-6}
-    return {"rel": 5e-2 if field in TRAINING_STATS else 1e-3, "abs": 1e-6}
+        return 5e-2, 1e-4
+    if i == 0:
+        return 1e-4, 1e-6
+    return 5e-2 if field in TRAINING_STATS else 1e-3, 1e-6
 
 
 def assert_same_metrics(a: Path, b: Path) -> None:
-    rows_a, rows_b = read_rows(a), read_rows(b)
-    assert len(rows_a) == len(rows_b) > 0
-    for i, (ra, rb) in enumerate(zip(rows_a, rows_b)):
-        assert (ra["env_steps"], ra["updates"]) == (rb["env_steps"], rb["updates"])
-        for k in run_io.METRIC_FIELDS:
-            x, y = float(ra[k]), float(rb[k])
-            if math.isnan(x) or math.isnan(y):  # base has no perturbed group
-                assert math.isnan(x) and math.isnan(y), (a.name, k)
-                continue
-            assert x == pytest.approx(y, **_tolerance(k, ra, i == 0)), (a.name, ra["env_steps"], k)
+    assert len(read_rows(a)) > 0
+    fields = ["env_steps", "updates", *run_io.METRIC_FIELDS]
+    text_a, text_b = ((p / "metrics.csv").read_text() for p in (a, b))
+    assert metric_differences(text_a, text_b, _tolerance, fields) == [], a.name
 
 
 def mtimes(root: Path) -> dict[str, int]:
