@@ -12,7 +12,7 @@ grammar, `--describe` and which robots count as perturbed. The paper's four (Sec
   OF  command, fixed:        +m metres on the commanded x displacement, every step
   OV  command, variable:     +U[m, 2m] metres on the commanded x displacement, every step
 with m = 0.005 by default (`MAGNITUDE_SETS`: "paper" is the paper's text, "code" its
-released code). The errors of real arms (issue 13), each in its own unit:
+released code). The errors of real arms (docs/kinds), each in its own unit:
   EF/EV  joint encoders: the arm believes joint i is at q_i + m (EV: + U[m, 2m] each step)
          rad; its IK and its observation use the believed angles, the arm moves by the true
   GF/GW/GV  actuator gain: every joint's motion x (1 + m), x (1 - m), x (1 + U[m, 2m])
@@ -171,7 +171,7 @@ class Perturbation:
 
 
 def in_use(perturbations: Perturbation) -> dict[str, jax.Array]:
-    """Which of issue 13's machinery any robot of `perturbations` (any leading axes) needs, as
+    """Which of the error kinds' machinery any robot of `perturbations` (any leading axes) needs, as
     scalar flags: "joint_noise" (EV/GV draws), "encoder" (EF/EV: the true fingertip differs
     from the believed one), "delay" (DI/DO ring buffers).
 
@@ -250,7 +250,7 @@ def combine(terms: tuple[tuple[str, float], ...], obs_size: int) -> Perturbation
 
 @dataclasses.dataclass(frozen=True)
 class MagnitudeSet:
-    """Default magnitudes of a scenario's kinds: the paper's text or its released code (issue 10)."""
+    """Default magnitudes of a scenario's kinds: the paper's text or its released code (MAGNITUDE_SETS)."""
 
     name: str
     description: str

@@ -80,7 +80,7 @@ def task_config(policy: policy_io.Policy, run_config: dict[str, Any]) -> ReachCo
     """The task the policy was trained on (policy.json "env"), checked against the policy's sizes."""
     from kuka_mjx.envs.reach import ACTION_MODES, OBSERVATIONS, ReachConfig, check_fields
 
-    # config.json nests the task's config under "env" (flat before issue 15)
+    # config.json nests the task's config under "env" (flat in files of round one)
     run_env = run_config.get("env") if isinstance(run_config.get("env"), dict) else run_config
     env = policy.meta.get("env") or {"action_mode": run_env.get("action_mode", "full")}
     if not isinstance(env, dict):

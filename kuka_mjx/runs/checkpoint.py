@@ -213,7 +213,7 @@ def saveable(ts: TrainState) -> dict[str, Any]:
 
 # The first checkpoints (before 2026-12-15's named leaves) keyed leaves by position.
 _TAIL = 3  # rng, env_steps, updates: the TrainState fields after env_state
-# The environment-state leaves issue 13's perturbation kinds added (the Perturbation's fields after
+# The environment-state leaves the error kinds (docs/kinds) added (the Perturbation's fields after
 # `perturbed`, the readings' error, the latency buffers). A positional checkpoint written before
 # them holds every other env leaf in today's order, so it maps leaf for leaf once these are left
 # out; they restore as zeros, which is what a robot of the paper's kinds carries.
@@ -261,7 +261,7 @@ def _from_positions(saved: dict[str, Any], abstract: TrainState, names: list[str
     leaves = jax.tree.leaves(abstract)
     head = len(jax.tree.leaves((abstract.params, abstract.opt_state, abstract.normalizer)))
     old_total = max(int(k) for k in saved) + 1
-    # Before issue 13's kinds: today's leaves less theirs, numbered in order.
+    # Before the error kinds: today's leaves less theirs, numbered in order.
     before_13 = {i: j for j, i in enumerate(i for i, n in enumerate(names) if n not in ISSUE13_ENV_LEAVES)}
     out = {}
     for i, name in enumerate(names):
@@ -274,7 +274,7 @@ def _from_positions(saved: dict[str, Any], abstract: TrainState, names: list[str
         elif old_total == len(before_13) and i in before_13:
             j = before_13[i]
         elif old_total == len(before_13):
-            continue  # one of issue 13's leaves: not in the checkpoint, zeros (see ISSUE13_ENV_LEAVES)
+            continue  # one of the kinds' leaves: not in the checkpoint, zeros (see ISSUE13_ENV_LEAVES)
         elif resume:
             raise RunError(
                 "the checkpoint was written by an older kuka_mjx whose environment state had another "

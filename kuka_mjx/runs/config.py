@@ -138,12 +138,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Tuned on `base`: the default algorithm on half the budget (README, "Learning"):
     # a faster look, not the paper's protocol.
     "fast": {"total_steps": 2_000_000},
-    # Advantages normalised per robot (issue 12: a perturbed minority should not steer the policy).
+    # Advantages normalised per robot (a perturbed minority should not steer the policy: docs/results.md).
     "robot-advantages": {"advantage_normalization": "robot"},
-    # The perturbed group's transitions weigh as much as the clean group's (issue 12: the
+    # The perturbed group's transitions weigh as much as the clean group's (docs/results.md: the
     # minority's experience, not its information, is what OF5's plain policy lacks).
     "balanced-groups": {"group_weighting": "balanced"},
-    # One policy per robot, nothing shared (issue 26's control: what sharing does).
+    # One policy per robot, nothing shared (the dose study's control: what sharing does).
     "independent": {"agent": "independent"},
 }
 
@@ -198,7 +198,7 @@ def git_commit() -> str | None:
 
 
 def config_from_json(path: Path) -> TrainConfig:
-    """The run's config.json: nested (env, ppo) as written now, or flat as before issue 15.
+    """The run's config.json: nested (env, ppo) as written now, or flat as round one wrote it (docs/ holds such files).
 
     Every field must have its declared type (TypeError naming it otherwise): a damaged file
     must not reach the algorithm as, say, robots="x" or a dict of layer sizes.

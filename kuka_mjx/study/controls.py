@@ -1,5 +1,5 @@
 """The dose-response study's controls: what the shared policy's perturbed robots would do without
-the clean ones, or without sharing (issue 26).
+the clean ones, or without sharing (docs/dose).
 
 Each control turns a run of the shared policy into another run, named after it with the control's
 name before the seed (`OF5-m0.005-alone-s0`), so a sweep plans, batches and resumes it like any run

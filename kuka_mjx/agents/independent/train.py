@@ -1,6 +1,6 @@
 """Independent learners: every robot trains its own PPO networks on its own experience only.
 
-The control that tells what sharing does (issue 26): the shared policy learns from all 30
+The control that tells what sharing does (docs/dose): the shared policy learns from all 30
 robots' transitions at once; here robot i's policy, value net, optimiser and observation
 normaliser see robot i's transitions alone. The networks, the loss and every hyperparameter
 are PPO's (kuka_mjx.agents.ppo), run once per robot under `jax.vmap`: the state is PPO's

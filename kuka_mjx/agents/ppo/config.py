@@ -41,11 +41,11 @@ class PPOConfig:
     recompute_advantages: bool = False
     # "batch": advantages normalised over each minibatch (Brax, CleanRL). "robot": over each
     # robot's own unroll, so a perturbed minority's biased advantages do not steer the shared
-    # policy (issue 12; needs recompute_advantages False).
+    # policy (docs/results.md, robust methods; needs recompute_advantages False).
     advantage_normalization: str = "batch"
     # "none": every transition counts once. "balanced": the clean and the perturbed group weigh
     # the same in the loss (5 OF robots as much as 25 clean ones), as if the minority's
-    # transitions were oversampled (issue 12). Uses only which robots the simulator perturbs,
+    # transitions were oversampled (docs/results.md). Uses only which robots the simulator perturbs,
     # never at run time; needs recompute_advantages False.
     group_weighting: str = "none"
     clipping_epsilon: float = 0.2
