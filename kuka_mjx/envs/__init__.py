@@ -1,4 +1,5 @@
-"""Tasks (one per file), the arm's IK, the C-MuJoCo twin and the Brax-style wrappers.
+"""Tasks (a file each, e.g. reach.py, its config and observations beside it: reach_config.py,
+reach_observation.py), the arm (ik.py, arm.py), the C-MuJoCo twin and the Brax-style wrappers.
 
 `make(name, config)` builds a registered task: a new task is one file plus one row here.
 """

@@ -2,14 +2,14 @@
 
 `MujocoReach` is the twin of `kuka_mjx.envs.reach.ReachEnv`: same MJCF, same home pose, and
 the task math — displacement, target, DLS IK step, rate limit, distance, reward and
-observation — is reach.py's own xp-generic functions called with `xp=np`, so the two
-cannot drift apart. The fingertip Jacobian comes from `ik.site_jacobian` on
-`data.xanchor`/`data.xaxis` (inside `reach.ik_joint_step`): for the arm's chain of hinges
-it equals `mujoco.mj_jacSite` (tests/test_parity.py checks this), and calling it keeps
-a single IK implementation.
+observation — is the MJX task's own xp-generic functions (reach.py, arm.py,
+reach_observation.py) called with `xp=np`, so the two cannot drift apart. The fingertip
+Jacobian comes from `ik.site_jacobian` on `data.xanchor`/`data.xaxis` (inside
+`arm.ik_joint_step`): for the arm's chain of hinges it equals `mujoco.mj_jacSite`
+(tests/test_parity.py checks this), and calling it keeps a single IK implementation.
 
 A robot's perturbation is the one `perturbations.scenario(name, robots).stacked(OBS_SIZE)` gives
-robot `robot`, converted to numpy, applied by the same `Perturbation` methods and reach.py
+robot `robot`, converted to numpy, applied by the same `Perturbation` methods and task
 functions as in MJX; its variable noise (IV/OV/EV/GV) is drawn from the env's numpy Generator
 (MJX draws it from jax keys, so noisy episodes are statistically, not bitwise, the same).
 Noise is drawn every step even for a clean robot, so a clean and a perturbed env seeded alike
@@ -41,25 +41,20 @@ import mujoco
 import numpy as np
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.arm import believed_pose, ik_joint_step, position_control, rate_limit
 from kuka_mjx.envs.reach import (
-    OBS_SIZE,
-    ReachConfig,
     SceneIds,
     advance_target,
-    believed_pose,
     block_distance,
     delay_line,
     displacement,
     home_qpos,
-    ik_joint_step,
     load_model,
-    observation_of,
-    observe,
-    position_control,
-    rate_limit,
     reward_fn,
     yaw_quat,
 )
+from kuka_mjx.envs.reach_config import OBS_SIZE, ReachConfig
+from kuka_mjx.envs.reach_observation import observation_of, observe
 
 
 def robot_perturbation(
@@ -232,7 +227,7 @@ class MujocoReach:
         return self._augment(obs, sent), float(reward), success or truncated, info
 
     def _augment(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
-        """The observation of the task's kind (reach.observation_of), from the `sensed` values."""
+        """The observation of the task's kind (reach_observation.observation_of), from the `sensed` values."""
         last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet
         self.last_sensed = sensed
         return observation_of(self.config, sensed, sent, last, self.perturbation, np)

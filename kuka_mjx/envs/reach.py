@@ -28,6 +28,9 @@ float rounding, depends on them: tests/test_regression.py pins the numbers).
 
 The task math (observation, distance, reward, command handling) is written once, over an
 array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_reach.
+Beside this file: the config and its field checks (reach_config.py), the arm's IK step and motion
+law (arm.py), the observations (reach_observation.py); the names other modules import from here
+are re-exported.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import dataclasses
 import functools
 import importlib.resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -46,94 +49,34 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx import validate
 from kuka_mjx.envs import ik
+from kuka_mjx.envs.arm import believed_pose, ik_joint_step, position_control, rate_limit, true_fingertip
+from kuka_mjx.envs.reach_config import (
+    ACTION_MODES,
+    ARM_MODELS,
+    JOINT_SPEEDS,
+    OBS_SIZE,
+    OBSERVATIONS,
+    ORIGINAL_MAX_JOINT_SPEED,
+    ReachConfig,
+    check_fields,
+)
+from kuka_mjx.envs.reach_observation import observation_of, observe
 
-ActionMode = Literal["full", "xy-descend"]
-ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
-ArmModel = Literal["kinematic", "dynamic"]
-ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
-Observation = Literal["paper", "history", "oracle"]
-OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle")
-# Gripper pointing straight down with zero yaw: a half turn about the world y axis.
-GRIPPER_DOWN = np.diag([-1.0, 1.0, -1.0])
-# Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
-IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
-# The original's motors (PyBullet POSITION_CONTROL in kuka.py): maxVelocity 0.35 rad/s on every
-# joint, positionGain 0.3 (measured: each 240 Hz step closes 30 % of a joint's error).
-ORIGINAL_MAX_JOINT_SPEED = (0.35,) * 7
-ORIGINAL_POSITION_GAIN = 0.3
-JOINT_SPEEDS = {"original": ORIGINAL_MAX_JOINT_SPEED, "rated": IIWA14_MAX_JOINT_SPEED}
+__all__ = [  # the task's API, and what it re-exports of reach_config.py and arm.py for its importers
+    "ACTION_MODES", "ARM_MODELS", "ASSET", "JOINT_SPEEDS", "MJCF", "OBS_SIZE", "OBSERVATIONS",
+    "ORIGINAL_MAX_JOINT_SPEED", "PAPER_JOINTS", "ReachConfig", "ReachEnv", "SceneIds", "advance_target",
+    "asset_path", "believed_pose", "block_distance", "check_fields", "default_config", "delay_line",
+    "displacement", "home_qpos", "ik_joint_step", "load_model", "position_control", "rate_limit", "reward_fn",
+    "sample_block", "yaw_quat",
+]  # fmt: skip
+
 # The original's initial joint pose (PyBullet kuka.py), gripper down.
 PAPER_JOINTS = (0.006, 0.413, -0.011, -1.589, 0.005, 1.138, -0.007)
-OBS_SIZE = 9  # the length of observe()'s vector: what the robot senses, and what sensing errors corrupt
-HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation adds (with the last action)
-ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
-
-
-@dataclasses.dataclass(frozen=True)
-class ReachConfig:
-    """Everything that defines the task. Defaults reproduce the original environment."""
-
-    action_mode: ActionMode = "full"  # "full": [dx, dy, dz, dyaw]; "xy-descend": [dx, dy], z falls
-    # "paper": the original's 9 sensed values. "history": those, the action the policy sent last and
-    # the sensed gripper displacement since the step before (issue 12): with them a robot can infer
-    # an error in what it does (OF/OV) online, without privileged information. "oracle": the 9 and
-    # the robot's true mean command and sensing errors, which no deployed robot knows: an upper bound.
-    observation: Observation = "paper"
-    max_episode_steps: int = 1200
-    action_repeat: int = 1  # physics steps (240 Hz) per control step
-    max_step: float = 0.005  # metres per step at |action| = 1 (the original's dv)
-    max_yaw_step: float = 0.05  # radians per step at |action| = 1 (the original's da)
-    descend_step: float = 0.002  # metres per step of the xy-descend mode
-    workspace_x: tuple[float, float] = (0.50, 0.65)
-    workspace_y: tuple[float, float] = (-0.17, 0.22)
-    workspace_z: tuple[float, float] = (-0.175, 0.45)  # floor: 5 mm above the tray floor
-    max_target_yaw: float = 2.9
-    home_fingertip: tuple[float, float, float] = (0.537, 0.0, 0.25)
-    # "kinematic": every joint follows PyBullet's position-control law (position_control) and
-    # only the kinematics are recomputed: the original's 200 N m motors made its arm
-    # effectively kinematic. "dynamic": MuJoCo position servos tracking rate-limited targets.
-    arm: ArmModel = "kinematic"
-    # rad/s cap of every joint: the original's 0.35 on all seven (JOINT_SPEEDS["rated"] is the
-    # LBR iiwa 14 data sheet's). The kinematic arm caps each joint on its own, as PyBullet
-    # does; the dynamic arm scales the whole joint step down together (rate_limit).
-    max_joint_speed: tuple[float, ...] = ORIGINAL_MAX_JOINT_SPEED
-    position_gain: float = ORIGINAL_POSITION_GAIN  # kinematic arm: share of joint error closed per step
-    ik_damping: float = 0.05
-    ik_nullspace_gain: float = 0.05
-    block_x: tuple[float, float] = (0.55, 0.67)
-    block_y: tuple[float, float] = (0.0, 0.2)
-    block_yaw: tuple[float, float] = (np.pi / 2, 3 * np.pi / 2)
-    block_z: float = -0.15  # resting on the tray floor, as the original
-    block_half_extents: tuple[float, float, float] = (0.03, 0.015, 0.03)
-    success_distance: float = 0.008
-    far_distance: float = 1.0
-    far_reward: float = -1000.0
-    distance_weight: float = 10.0
-    step_cost: float = 1.0
-    success_bonus: float = 1000.0
-
-    @property
-    def action_size(self) -> int:
-        return 4 if self.action_mode == "full" else 2
-
-    @property
-    def observation_size(self) -> int:
-        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE}
-        return OBS_SIZE + extra[self.observation]
 
 
 def default_config() -> ReachConfig:
     return ReachConfig()
-
-
-def check_fields(fields: dict[str, Any]) -> None:
-    """Fields of a ReachConfig (by name, e.g. read from a policy.json) of their declared types, and
-    its loop counts bounded: a damaged file must not make a rollout run for ever."""
-    validate.check_types(fields, validate.declared_types(ReachConfig))
-    validate.whole("max_episode_steps", fields.get("max_episode_steps", 1), 1, validate.MAX_EPISODE_STEPS)
-    validate.whole("action_repeat", fields.get("action_repeat", 1), 1, validate.MAX_ACTION_REPEAT)
 
 
 class ReachEnv(Env):
@@ -429,70 +372,6 @@ def home_qpos(config: ReachConfig) -> np.ndarray:
 # -- task math, shared by MJX (xp=jnp) and C MuJoCo (xp=np) -------------------------------
 
 
-def ik_joint_step(
-    config: ReachConfig, s: dict[str, Any], target: Any, target_yaw: Any, q: Any, q_rest: Any, xp: Any
-) -> Any:
-    """One DLS step moving the fingertip to `target`, gripper down at `target_yaw`."""
-    jac = ik.site_jacobian(s["fingertip_pos"], s["joint_anchor"], s["joint_axis"], xp)
-    rot_target = ik.yaw_rotation(target_yaw, xp) @ GRIPPER_DOWN
-    error = xp.concatenate([target - s["fingertip_pos"], ik.orientation_error(s["fingertip_rot"], rot_target, xp)])
-    return ik.dls_step(jac, error, q, q_rest, config.ik_damping, config.ik_nullspace_gain, xp)
-
-
-def believed_pose(s: dict[str, Any], delta: Any, xp: Any, frames: bool = True) -> dict[str, Any]:
-    """The poses of `s` (SceneIds.read at joint angles q) at q + `delta`.
-
-    A change of joint i turns everything beyond it about joint i's axis through its anchor. Applied
-    from the last joint to the first, each turn uses an axis that the later ones did not move, so the
-    result is the forward kinematics at q + delta exactly (tests/test_parity.py checks it against
-    mj_kinematics), at the cost of 7 small rotations instead of a kinematics pass. Each turn is
-    written v + (R - I) v (Rodrigues): with delta = 0 every pose comes back bit for bit.
-    `frames=False` moves the joint chain and the fingertip point only (what the reward needs).
-    """
-    if xp is np and not np.any(delta):  # the identity (bit for bit, above) without its turns: the C twin's clean arm
-        return dict(s)
-    n = delta.shape[0]
-    anchor, axis = s["joint_anchor"], s["joint_axis"]
-    sites = [s["gripper_pos"], s["fingertip_pos"]] if frames else [s["fingertip_pos"]]
-    points = xp.concatenate([anchor, xp.stack(sites)])  # anchors, then the site points
-    # Directions: the joint axes and the columns of the two site frames, as rows.
-    dirs = xp.concatenate([axis, s["gripper_rot"].T, s["fingertip_rot"].T]) if frames else axis
-    index_p = np.concatenate([np.arange(n), [n] * len(sites)])  # beyond joint i: anchors j > i, the sites
-    index_d = np.concatenate([np.arange(n), [n] * (dirs.shape[0] - n)])
-    for i in reversed(range(n)):
-        k, a = dirs[i], points[i]
-        sin, one_minus_cos = xp.sin(delta[i]), 1.0 - xp.cos(delta[i])
-
-        def turn(v: Any, k: Any = k, sin: Any = sin, one_minus_cos: Any = one_minus_cos) -> Any:
-            kv = xp.cross(k[None], v)
-            return sin * kv + one_minus_cos * xp.cross(k[None], kv)
-
-        points = points + xp.where((index_p > i)[:, None], turn(points - a[None]), 0.0)
-        dirs = dirs + xp.where((index_d > i)[:, None], turn(dirs), 0.0)
-    out = {**s, "joint_anchor": points[:n], "joint_axis": dirs[:n], "fingertip_pos": points[-1]}
-    if frames:
-        out.update(gripper_pos=points[n], gripper_rot=dirs[n : n + 3].T, fingertip_rot=dirs[n + 3 :].T)
-    return out
-
-
-def true_fingertip(s: dict[str, Any], encoder_error: Any, xp: Any) -> Any:
-    """Where the fingertip is at the true joint angles, from the poses of the readings (`s`: true
-    angles + `encoder_error`); the base offset (BF) is added by the caller.
-
-    A robot without encoder error takes its believed fingertip as it is (a select, not the
-    rotations' exact identity: XLA then compiles the reward as before, to the bit).
-    """
-    # believed_pose's chain for one point: turning about joint i never moves joints before i, so each
-    # turn uses the axis and anchor as read (7 small steps on one point, not on the whole chain).
-    sin, one_minus_cos = xp.sin(-encoder_error), 1.0 - xp.cos(encoder_error)
-    tip = s["fingertip_pos"]
-    for i in reversed(range(encoder_error.shape[0])):
-        k = s["joint_axis"][i]
-        kv = xp.cross(k, tip - s["joint_anchor"][i])
-        tip = tip + sin[i] * kv + one_minus_cos[i] * xp.cross(k, kv)
-    return xp.where(xp.all(encoder_error == 0), s["fingertip_pos"], tip)
-
-
 def delay_line(history: Any, value: Any, delay: Any, t: Any, xp: Any) -> tuple[Any, Any]:
     """`value` enters the ring buffer `history` at step `t`; out comes the entry of step t - `delay`.
 
@@ -510,31 +389,6 @@ def delay_line(history: Any, value: Any, delay: Any, t: Any, xp: Any) -> tuple[A
     # the action (here) XLA compiles the undelayed path to the bit as before; a select on the
     # target, just before IK, changed the tiny run's rounding (tests/test_regression.py).
     return xp.where(delay == 0, value, history[(t - delay) % size]), history
-
-
-def position_control(config: ReachConfig, model: mujoco.MjModel, q: Any, error: Any, xp: Any) -> Any:
-    """The kinematic arm's joint angles one step later: PyBullet's position control.
-
-    Every joint closes `position_gain` of its `error` (target minus angle), by at most
-    max_joint_speed x the time step, each joint capped on its own, within the joint limits
-    (tests/data/pybullet_position_control.json is PyBullet's measured response it reproduces).
-    """
-    max_delta = xp.asarray(config.max_joint_speed) * model.opt.timestep
-    dq = xp.clip(config.position_gain * error, -max_delta, max_delta)
-    return xp.clip(q + dq, model.jnt_range[:, 0], model.jnt_range[:, 1])
-
-
-def rate_limit(config: ReachConfig, model: mujoco.MjModel, ctrl: Any, q_target: Any, xp: Any) -> Any:
-    """Move the joint targets towards `q_target` no faster than max_joint_speed.
-
-    The whole step is scaled down together (not clipped joint by joint), so the fingertip
-    keeps heading where IK sent it even while the speed cap holds it back.
-    """
-    max_delta = xp.asarray(config.max_joint_speed) * model.opt.timestep
-    delta = q_target - ctrl
-    scale = xp.minimum(1.0, 1.0 / (xp.max(xp.abs(delta) / max_delta) + 1e-12))
-    new = ctrl + scale * delta
-    return xp.clip(new, model.actuator_ctrlrange[:, 0], model.actuator_ctrlrange[:, 1])
 
 
 def displacement(config: ReachConfig, action: Any, xp: Any) -> tuple[Any, Any]:
@@ -569,52 +423,6 @@ def reward_fn(config: ReachConfig, distance: Any, xp: Any) -> tuple[Any, Any]:
         distance > config.far_distance, config.far_reward, -config.distance_weight * distance - config.step_cost
     )
     return shaped + config.success_bonus * success, success
-
-
-def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) -> Any:
-    """The OBS_SIZE = 9 observations of the original's getExtendedObservation.
-
-    [gripper x, y, z, yaw, pitch, roll, block x and y in the gripper frame, block yaw
-    relative to the gripper]. Angles are measured from the gripper-down pose: the raw
-    Euler angles of a downward gripper sit on the +-pi seam and would jump by 2 pi.
-    """
-    rot = s["gripper_rot"] @ GRIPPER_DOWN.T  # world rotation away from gripper-down
-    roll = xp.arctan2(rot[2, 1], rot[2, 2])
-    pitch = xp.arcsin(xp.clip(-rot[2, 0], -1.0, 1.0))
-    yaw = xp.arctan2(rot[1, 0], rot[0, 0])
-    rel = s["gripper_rot"].T @ (block_pos - s["gripper_pos"])
-    rel_yaw = xp.arctan2(xp.sin(block_yaw - yaw), xp.cos(block_yaw - yaw))
-    return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
-
-
-def observation_of(config: ReachConfig, sensed: Any, sent: Any, last_sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
-    """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
-    them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
-    the sensed values of the step before), or with the robot's true errors (`p`, "oracle")."""
-    if config.observation == "history":
-        return with_history(sensed, sent, last_sensed, xp)
-    if config.observation == "oracle":
-        return with_oracle(sensed, p, xp)
-    return sensed
-
-
-def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:
-    """The "history" observation: the OBS_SIZE `sensed` values, the action the policy sent last
-    (clipped, as the env applies it) and the sensed gripper displacement since the step before.
-
-    All three are what the robot itself saw and did (sensing errors and delays included), so a
-    policy can compare what it asked for with what it saw happen.
-    """
-    return xp.concatenate([sensed, xp.clip(sent, -1.0, 1.0), sensed[:HISTORY_SIZE] - last_sensed[:HISTORY_SIZE]])
-
-
-def with_oracle(sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
-    """The "oracle" observation: the OBS_SIZE `sensed` values and the robot's true mean errors, on
-    its commanded displacement (3, metres) and on its observations (OBS_SIZE): privileged
-    information no deployed robot has, the upper bound for the methods that must infer it."""
-    command = p.act_offset + 0.5 * (p.act_noise_low + p.act_noise_high)
-    sensing = p.obs_offset + 0.5 * (p.obs_noise_low + p.obs_noise_high)
-    return xp.concatenate([sensed, xp.asarray(command, sensed.dtype), xp.asarray(sensing, sensed.dtype)])
 
 
 def sample_block(config: ReachConfig, rng: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -1,0 +1,64 @@
+"""What the reach task's policy observes, written once over an array module `xp` (jnp in MJX, np in
+the C-MuJoCo twin kuka_mjx.envs.mujoco_reach).
+
+`observe` gives the OBS_SIZE values the robot senses (the original's getExtendedObservation: what
+sensing errors corrupt); `observation_of` builds the observation of the config's kind from them:
+those values alone ("paper"), with the last action and the sensed displacement ("history"), or
+with the robot's true errors ("oracle").
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax.numpy as jnp
+
+from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.arm import GRIPPER_DOWN
+from kuka_mjx.envs.reach_config import HISTORY_SIZE, ReachConfig
+
+
+def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) -> Any:
+    """The OBS_SIZE = 9 observations of the original's getExtendedObservation.
+
+    [gripper x, y, z, yaw, pitch, roll, block x and y in the gripper frame, block yaw
+    relative to the gripper]. Angles are measured from the gripper-down pose: the raw
+    Euler angles of a downward gripper sit on the +-pi seam and would jump by 2 pi.
+    """
+    rot = s["gripper_rot"] @ GRIPPER_DOWN.T  # world rotation away from gripper-down
+    roll = xp.arctan2(rot[2, 1], rot[2, 2])
+    pitch = xp.arcsin(xp.clip(-rot[2, 0], -1.0, 1.0))
+    yaw = xp.arctan2(rot[1, 0], rot[0, 0])
+    rel = s["gripper_rot"].T @ (block_pos - s["gripper_pos"])
+    rel_yaw = xp.arctan2(xp.sin(block_yaw - yaw), xp.cos(block_yaw - yaw))
+    return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
+
+
+def observation_of(config: ReachConfig, sensed: Any, sent: Any, last_sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
+    """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
+    them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
+    the sensed values of the step before), or with the robot's true errors (`p`, "oracle")."""
+    if config.observation == "history":
+        return with_history(sensed, sent, last_sensed, xp)
+    if config.observation == "oracle":
+        return with_oracle(sensed, p, xp)
+    return sensed
+
+
+def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:
+    """The "history" observation: the OBS_SIZE `sensed` values, the action the policy sent last
+    (clipped, as the env applies it) and the sensed gripper displacement since the step before.
+
+    All three are what the robot itself saw and did (sensing errors and delays included), so a
+    policy can compare what it asked for with what it saw happen.
+    """
+    return xp.concatenate([sensed, xp.clip(sent, -1.0, 1.0), sensed[:HISTORY_SIZE] - last_sensed[:HISTORY_SIZE]])
+
+
+def with_oracle(sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
+    """The "oracle" observation: the OBS_SIZE `sensed` values and the robot's true mean errors, on
+    its commanded displacement (3, metres) and on its observations (OBS_SIZE): privileged
+    information no deployed robot has, the upper bound for the methods that must infer it."""
+    command = p.act_offset + 0.5 * (p.act_noise_low + p.act_noise_high)
+    sensing = p.obs_offset + 0.5 * (p.obs_noise_low + p.obs_noise_high)
+    return xp.concatenate([sensed, xp.asarray(command, sensed.dtype), xp.asarray(sensing, sensed.dtype)])
