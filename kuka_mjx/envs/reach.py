@@ -119,6 +119,14 @@ class ReachEnv(Env):
     def backend(self) -> str:
         return "mjx"
 
+    @property
+    def episode_fields(self) -> tuple[str, ...]:
+        """The `state.info` entries a new episode starts afresh (wrappers.AutoReset takes them from
+        a fresh reset); the rest, the perturbation and the rng, carry on across episodes."""
+        fields = ("target", "target_yaw", "block_pos", "block_yaw", "steps")
+        fields += ("encoder_error", "obs_history", "action_history")  # the error kinds' readings and latency
+        return fields + (("last_sensed",) if self.config.observation == "history" else ())
+
     def reset(self, rng: jax.Array) -> State:
         """A fresh episode of a clean robot: arm at home, block at a newly drawn pose."""
         return self.reset_perturbed(rng, pert.clean(OBS_SIZE))

@@ -3,7 +3,8 @@
 `RobotBatch(env, perturbations)` stacks N robots on a leading axis; robot i always carries
 perturbation i (tied to its index, never to the rng keys a trainer passes), so evaluation
 knows which robots are clean. `AutoReset` restarts finished episodes with a freshly drawn
-block pose inside jit (Brax's stock AutoResetWrapper would restore a cached first state),
+block pose inside jit (Brax's stock AutoResetWrapper would restore a cached first state; what an
+episode starts afresh is the task's `episode_fields`),
 resets a robot whose state turns non-finite on its own without touching the rest of the
 batch, and keeps each robot's running episode score. Both keep Brax's `reset(rng)` /
 `step(state, action)`; the perturbations are data the wrapper holds (they may be traced
@@ -93,12 +94,9 @@ class AutoReset(Wrapper):
         def pick(a: jax.Array, b: jax.Array) -> jax.Array:
             return jnp.where(restart.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)
 
-        # Everything an episode starts afresh; the perturbation and the rng carry on.
-        core = ("target", "target_yaw", "block_pos", "block_yaw", "steps")
-        core += ("encoder_error", "obs_history", "action_history")  # issue 13's kinds: readings, latency buffers
-        core += ("last_sensed",) if "last_sensed" in info else ()  # the "history" observation's
+        # Everything an episode starts afresh, as the task declares it; the perturbation and the rng carry on.
         data = jax.tree.map(pick, fresh.pipeline_state, data)
-        for k in core:
+        for k in self.env.unwrapped.episode_fields:
             info[k] = pick(fresh.info[k], info[k])
         info["score"] = jnp.where(restart, 0.0, score)
         info["nonfinite_resets"] = state.info["nonfinite_resets"] + bad

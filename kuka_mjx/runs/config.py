@@ -44,6 +44,8 @@ class TrainConfig:
     # The learner (kuka_mjx.agents.AGENTS): "ppo", one policy shared by every robot, or
     # "independent", one per robot. Absent from config.json files before it: "ppo", what they ran.
     agent: str = "ppo"
+    # The task (kuka_mjx.envs.NAMES); its config is `env`. Absent from older config.json: "reach".
+    task: str = "reach"
     env: ReachConfig = dataclasses.field(default_factory=ReachConfig)
     ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
 
@@ -99,6 +101,8 @@ class TrainConfig:
         check_fields(dataclasses.asdict(self.env))
         self.ppo.check()
         validate.name("--scenario", self.scenario)
+        if self.task not in envs.NAMES:
+            raise ValueError(f"task must be one of {', '.join(envs.NAMES)}, got {self.task!r}")
         if self.agent not in agents.NAMES:
             raise ValueError(f"agent must be one of {', '.join(agents.NAMES)}, got {self.agent!r}")
         if self.agent == "independent" and self.ppo.group_weighting != "none":
@@ -126,8 +130,8 @@ assert len(_PART) == len(_TOP) + len(dataclasses.fields(ReachConfig)) + len(data
 
 
 def make_algo(config: TrainConfig) -> agents.Agent:
-    """The learner of `config` (config.agent) on the reach task (envs.make), evaluating config.eval_episodes."""
-    return agents.AGENTS[config.agent](config.ppo, envs.make("reach", config.env), config.eval_episodes,
+    """The learner of `config` (config.agent) on its task (config.task, envs.make), evaluating config.eval_episodes."""
+    return agents.AGENTS[config.agent](config.ppo, envs.make(config.task, config.env), config.eval_episodes,
                                        config.total_steps)  # fmt: skip
 
 

@@ -152,7 +152,7 @@ def _evaluate_limits(
     if not todo:
         return rows
     config = config_from_json(next(iter(todo.values()))[0])
-    env = envs.make("reach", config.env)
+    env = envs.make(config.task, config.env)
     limit = jax.jit(lambda rng, perts: run_episodes(env, perts, rng, episodes, limit_controller(env)))
     for name, (_, kind, magnitude) in todo.items():
         scenario = pert.scenario(f"{kind}{config.robots}", config.robots, magnitude)
