@@ -465,6 +465,22 @@ def test_disk_full_during_a_checkpoint_keeps_the_newest_complete_one_resumable(t
         assert (run / "metrics.csv").read_bytes() == (src / "metrics.csv").read_bytes()
 
 
+def test_a_disk_with_no_byte_free_names_the_first_file_it_cannot_write(tmp_path):
+    """As root: 0 bytes free. The run's lock file can be created but not hold its holder's note;
+    that used to be the error, naming no file. The lock holds all the same; the first real write
+    fails, named, and the new run directory is removed."""
+    with small_disk(tmp_path / "disk", "1m") as mounted:
+        if not mounted:
+            pytest.skip("needs a tmpfs mount (root)")
+        free = os.statvfs(tmp_path / "disk")
+        (tmp_path / "disk" / "filler").write_bytes(bytes(free.f_bavail * free.f_frsize))
+        out = tmp_path / "disk" / "run"
+        code, _, err = run_main(train.main, [*TINY_ARGS, "--out", str(out)])
+        assert code == 2 and err.count("\n") == 1, err
+        assert f"cannot write {out / 'config.json'} (No space left on device)" in err
+        assert not out.exists()
+
+
 def test_bench_out_at_a_file_is_one_line_before_any_work(tmp_path, monkeypatch):
     from kuka_mjx.tools import bench
 

@@ -231,8 +231,11 @@ def _acquire(run_dir: Path) -> filelock.BaseFileLock:
     # Written through the locked descriptor: the lock file itself names its holder.
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     info = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "since": stamp}).encode()
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, info, 0)
+    # A full disk: the lock holds all the same, only its note of the holder is missing; the run's
+    # first real write then fails naming its file, as every later one does.
+    with contextlib.suppress(OSError):
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, info, 0)
     return lock
 
 
