@@ -69,7 +69,7 @@ def test_run_leaves_consistent_artefacts(tiny_run, tiny_config):
     assert run_io.config_from_json(out) == tiny_config
     pol = policy_io.load(out)
     assert pol.observation_size == 9 and pol.action_size == 4
-    assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": TINY_STEPS[-1]}
+    assert pol.meta["trained_on"] == {"scenario": "IF2", "seed": 0, "env_steps": TINY_STEPS[-1], "agent": "ppo"}
 
 
 def test_interrupted_then_resumed_equals_uninterrupted(tiny_run, tiny_config, tmp_path):
