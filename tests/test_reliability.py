@@ -246,6 +246,20 @@ def test_second_process_on_a_run_directory_exits_2_naming_the_holder(tiny_run, r
         assert code == 2 and f"in use by pid {pid}" in err, err
 
 
+def test_resume_of_a_run_another_process_has_just_started_names_that_process(tmp_path):
+    """A run in its first minutes holds its lock but no config.json or checkpoint yet: --resume
+    used to say "not a run directory (no config.json)" or "no complete checkpoint", as if it
+    were broken. It names the process that holds it, and touches nothing."""
+    starting = tmp_path / "starting"
+    with held_by_another_process(starting) as pid:
+        code, _, err = run_main(train.main, ["--resume", str(starting)])
+        assert code == 2 and err.count("\n") == 1 and f"in use by pid {pid}" in err, err
+        (starting / "config.json").write_text("{}")  # written, its first checkpoint not yet
+        code, _, err = run_main(train.main, ["--resume", str(starting)])
+        assert code == 2 and f"in use by pid {pid}" in err, err
+        assert sorted(p.name for p in starting.iterdir()) == sorted(["config.json", rundir.LOCK_NAME])
+
+
 # -- 4: divergence ---------------------------------------------------------------------------
 
 

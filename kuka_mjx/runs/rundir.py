@@ -195,6 +195,23 @@ def _unlink_if_free(lock_file: Path) -> None:
         lock.release()
 
 
+def check_not_in_use(run_dir: Path) -> None:
+    """A RunError naming the holder if another process holds `run_dir`'s lock now: checked before a
+    resume reads the directory, whose files a running process is still writing (its checkpoint or
+    config may not be there yet). Creates nothing; training takes the lock itself."""
+    lock_file = run_dir / LOCK_NAME
+    if run_dir.absolute() in _HELD or not lock_file.is_file():
+        return
+    lock = filelock.FileLock(lock_file, timeout=0)
+    try:
+        lock.acquire()
+    except filelock.Timeout:
+        raise RunError(f"{run_dir} is in use by {_holder(lock_file)}; wait for it to finish") from None
+    except OSError:  # unreadable or read-only: the writability checks that follow say so
+        return
+    lock.release()
+
+
 def _holder(lock_file: Path) -> str:
     try:
         info = json.loads(lock_file.read_text())

@@ -23,7 +23,13 @@ from kuka_mjx.runs import options
 from kuka_mjx.runs.checkpoint import verified_step
 from kuka_mjx.runs.config import PRESETS, RunError, TrainConfig, field_types
 from kuka_mjx.runs.loop import reexport_policy
-from kuka_mjx.runs.rundir import check_new_run_dir, check_run_writable, check_writable_dir, remove_run_files
+from kuka_mjx.runs.rundir import (
+    check_new_run_dir,
+    check_not_in_use,
+    check_run_writable,
+    check_writable_dir,
+    remove_run_files,
+)
 from kuka_mjx.stop import STOP
 
 
@@ -97,6 +103,8 @@ def _main(argv: list[str] | None) -> int:
         if args.resume is not None:
             if args.out is not None and args.out.resolve() != args.resume.resolve():
                 raise ValueError("--out cannot differ from --resume (a resumed run stays in its directory)")
+            if not args.describe:  # before its files: a running process may not have written them yet
+                check_not_in_use(args.resume)
             config = run_io.load_resumable(args.resume)
             _check_resume_matches(args, config)
             out = args.resume
