@@ -152,4 +152,4 @@ def test_bad_input_is_one_line_and_exit_2(exported_run, tmp_path, capsys, case):
     assert code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
-    assert lines[0].startswith("error: ") and expected in lines[0]
+    assert lines[0].startswith("python -m kuka_mjx.rollout: error: ") and expected in lines[0]

@@ -122,7 +122,7 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         out = export_onnx(args.run_dir, args.onnx, overwrite=args.force)
     except ExportError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"python -m kuka_mjx.export: error: {e}", file=sys.stderr)
         return 2
     print(f"wrote {out}")
     return 0

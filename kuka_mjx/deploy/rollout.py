@@ -336,7 +336,7 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         run(args)
     except (RolloutError, RenderError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"python -m kuka_mjx.rollout: error: {e}", file=sys.stderr)
         return 2
     return 0
 

@@ -288,7 +288,7 @@ def _main(argv: list[str] | None) -> int:
         stop.STOP.raise_if_requested()  # a signal during the checks above: nothing was touched yet
         result = run_sweep(runs, args.batch, args.backend, args.address, args.cpus_per_task, workers=args.workers)
     except KeyboardInterrupt:
-        print("interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)
+        print("sweeps.run: interrupted; rerun the same command to continue (complete runs are kept)", file=sys.stderr)
         return 130
     except (SweepError, run_io.RunError) as e:
         print(f"sweeps.run: error: {e}", file=sys.stderr)
