@@ -13,7 +13,7 @@ from kuka_mjx.envs.episodes import run_episodes
 from kuka_mjx.envs.reach import ReachEnv
 from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose
+from kuka_mjx.study import dose_eval
 
 pytestmark = pytest.mark.slow  # its own evaluation program: ~40 s to compile
 
@@ -44,5 +44,5 @@ def test_dose_records_the_limit_per_kind_and_magnitude(tmp_path):
     config = TrainConfig(scenario=f"OF{ROBOTS}", robots=ROBOTS)
     (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
     (run / "final.json").write_text("{}")
-    rows = dose._evaluate_limits(tmp_path, [], episodes=1, seed=0, log=lambda _: None)
+    rows = dose_eval._evaluate_limits(tmp_path, [], episodes=1, seed=0, log=lambda _: None)
     assert [r["run"] for r in rows] == ["limit-OF-m0.005"] and rows[0]["perturbed"]["success"] == 1.0

@@ -3,14 +3,16 @@
 A grid sweep (`sweeps.run --magnitudes-grid OF:0.00025..0.005x5 --counts 5,15,30 --scenarios base`)
 leaves runs named `<kind><count>-m<magnitude>-s<seed>` beside `base-s<seed>`. Two steps read them:
 
-1. `evaluate` re-evaluates every complete run's final policy twice, `episodes` per robot each: on
+1. `evaluate` (study/dose_eval.py) re-evaluates every complete run's final policy twice, `episodes` per robot each: on
    30 clean robots (the clean group's condition) and on 30 robots all under the run's error at the
    run's magnitude (the perturbed group's). The shared policy acts on each robot alone, so 30
    robots under the error are 30 draws of the perturbed group's condition, and 20 episodes per
    robot give 600 episodes per group whatever the count (a group of 5 robots at 20 episodes has
    100). One evaluation seed for every run: every run meets the same block poses. The rows go to
-   RESULTS/dose.json, written after each run, so an interrupted evaluation resumes.
-2. `tables` and `render` turn dose.json into each group's mean success over seeds per (kind, count,
+   RESULTS/dose.json, written after each run, so an interrupted evaluation resumes. A control run
+   (study/controls.py) is evaluated on its own robots and errors instead.
+2. `cells` (what the runs' names say: study/dose_grid.py) and `render` turn dose.json into each
+   group's mean success over seeds per (kind, count,
    magnitude) with its interval (stats.MEAN), its seed-paired difference from base (stats.PAIRED:
    seed k starts from the same networks in every run), and the *breaking magnitude*: where the
    group's mean success, interpolated log-linearly between grid magnitudes, first falls more than
@@ -22,161 +24,29 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
-import jax
 import numpy as np
 
-from kuka_mjx import cli, envs, stop, validate
+from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
-from kuka_mjx.envs.episodes import run_episodes
-from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.runs.cache import enable_compilation_cache
-from kuka_mjx.runs.config import RunError, config_from_json, is_complete
-from kuka_mjx.runs.evaluate import evaluate_matrix
+from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import stats
 from kuka_mjx.study.controls import CONTROLS
-from kuka_mjx.study.plan import RUN_DIR
+from kuka_mjx.study.dose_eval import evaluate
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, grid_runs, parse_run, read_rows
 
-DOSE_FILE = "dose.json"
+__all__ = [  # the grid's and the evaluation's names, used through this module by the tests
+    "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "breaking", "cells", "crossing", "evaluate",
+    "grid_runs", "limits", "main", "parse_run", "render",
+]  # fmt: skip
+
 BREAK_DROP = 0.05  # a group is broken where its success falls this far below base's
-GROUPS = ("clean", "perturbed")
-_KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
-
-
-@dataclasses.dataclass(frozen=True)
-class GridRun:
-    """What a grid sweep's run directory name says: base (kind None) or a grid cell, maybe a control."""
-
-    kind: str | None
-    count: int
-    magnitude: float
-    control: str | None
-    seed: int
-
-
-def parse_run(name: str) -> GridRun | None:
-    """A grid sweep's run name (sweep.RUN_DIR): `base-s0`, `OF5-m0.005-s0`, `OF5-m0.005-alone-s0`; else None."""
-    m = RUN_DIR.match(name)
-    if m is None:
-        return None
-    if m["scenario"] == "base" and m["magnitude"] is None:
-        return GridRun(None, 0, 0.0, m["control"], int(m["seed"]))
-    kc = _KIND_COUNT.match(m["scenario"])
-    if kc is None or m["magnitude"] is None:
-        return None
-    return GridRun(kc["kind"], int(kc["count"]), float(m["magnitude"]), m["control"], int(m["seed"]))
-
-
-@dataclasses.dataclass(frozen=True)
-class Cell:
-    """One (kind, count, magnitude): its seeds' success per group (nan: the group has no robots)."""
-
-    kind: str
-    count: int
-    magnitude: float
-    seeds: tuple[int, ...]
-    success: dict[str, np.ndarray]
-    control: str | None = None  # study.controls: None is the shared policy itself
-
-
-def grid_runs(results: Path) -> list[Path]:
-    """The complete grid and base runs under `results`, by name."""
-    named = [p for p in sorted(results.iterdir()) if parse_run(p.name) is not None]
-    return [p for p in named if p.is_dir() and is_complete(p)]
-
-
-def evaluate(
-    results: Path, episodes: int = 20, seed: int = 1000, log: Callable[[str], None] = print, limit: bool = True
-) -> Path:
-    """Re-evaluate every complete grid run not yet in RESULTS/dose.json (see the module doc) and, with
-    `limit`, the scripted physical limit at each of the grid's (kind, magnitude)."""
-    path = results / DOSE_FILE
-    rows = _read(path)
-    done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
-    todo = [p for p in grid_runs(results) if p.name not in done]
-    log(f"dose: {len(done)} run(s) evaluated already, {len(todo)} to evaluate ({episodes} episodes per robot)")
-    for i, run in enumerate(todo, 1):
-        g = parse_run(run.name)
-        assert g is not None  # grid_runs keeps only these
-        if g.control is not None:  # each robot's policy under its own error, as trained
-            row = _evaluate_control(run, episodes, seed)
-        else:
-            columns: list[tuple[str, float | None]] = [("base", None)]
-            if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
-                columns.append((f"{g.kind}{config_from_json(run).robots}", g.magnitude))
-            (matrix,) = evaluate_matrix([run], episodes, seed, columns)
-            row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
-            for group, col in zip(GROUPS, matrix):
-                row[group] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
-        rows = [r for r in rows if r["run"] != run.name] + [row]
-        write_atomic(path, json.dumps(rows, indent=1) + "\n")
-        log(f"[{i}/{len(todo)}] {run.name}: " + "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row))
-    if limit:
-        rows = _evaluate_limits(results, rows, episodes, seed, log)
-        write_atomic(path, json.dumps(rows, indent=1) + "\n")
-    return path
-
-
-def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
-    """A control run on its own robots and errors: a policy per robot (independent) or a team that
-    is all perturbed (alone) cannot be moved onto other robots. Episodes per robot are raised so
-    its smallest group gets as many episodes as a shared run's (`episodes` x 30)."""
-    config = config_from_json(run)
-    sizes = [n for n in config.make_scenario().group_sizes.values() if n > 0]
-    per_robot = math.ceil(episodes * pert.DEFAULT_ROBOTS / min(sizes))
-    (matrix,) = evaluate_matrix([run], per_robot, seed, [None])
-    row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
-           "control_episodes_per_robot": per_robot}  # fmt: skip
-    for group in GROUPS:
-        row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
-    return row
-
-
-def _evaluate_limits(
-    results: Path, rows: list[dict], episodes: int, seed: int, log: Callable[[str], None]
-) -> list[dict]:
-    """The scripted physical limit (envs/scripted.py) at every (kind, magnitude) of the grid: every
-    robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`."""
-    grid = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
-    todo = {}
-    for run, g in grid:
-        name = f"limit-{g.kind}-m{pert.magnitude_text(g.magnitude)}"
-        if not any(r["run"] == name and r["episodes_per_robot"] == episodes and r["seed"] == seed for r in rows):
-            todo.setdefault(name, (run, g.kind, g.magnitude))
-    if not todo:
-        return rows
-    config = config_from_json(next(iter(todo.values()))[0])
-    env = envs.make(config.task, config.env)
-    limit = jax.jit(lambda rng, perts: run_episodes(env, perts, rng, episodes, limit_controller(env)))
-    for name, (_, kind, magnitude) in todo.items():
-        scenario = pert.scenario(f"{kind}{config.robots}", config.robots, magnitude)
-        out = jax.device_get(limit(jax.random.PRNGKey(seed), scenario.stacked(env.sensor_size)))
-        n = config.robots * episodes
-        row = {"run": name, "env_steps": 0, "episodes_per_robot": episodes, "seed": seed}
-        row["perturbed"] = {"episodes": n, "success": float(out["all_success"]), "score": float(out["all_score"]),
-                            "length": float(out["all_length"])}  # fmt: skip
-        rows = [r for r in rows if r["run"] != name] + [row]
-        log(f"{name}: the scripted limit succeeds {row['perturbed']['success']:.3f}")
-    return rows
-
-
-def _read(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    try:
-        rows = json.loads(path.read_text())
-        for r in rows:
-            _ = (str(r["run"]), int(r["episodes_per_robot"]), int(r["seed"]))
-            _ = [float(r[g]["success"]) for g in GROUPS if g in r] or float(r["clean"]["success"])
-        return rows
-    except (ValueError, TypeError, KeyError) as e:
-        raise RunError(f"{path} is not a dose evaluation ({type(e).__name__}: {e}); move it away") from e
 
 
 def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
@@ -184,7 +54,7 @@ def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
     robots = {p.name: config_from_json(p).robots for p in grid_runs(results)}
     base: dict[int, float] = {}
     by_cell: dict[tuple[str, int, float, str | None], dict[int, dict[str, float]]] = {}
-    for r in _read(results / DOSE_FILE):
+    for r in read_rows(results / DOSE_FILE):
         g = parse_run(r["run"])
         if g is None:
             continue
@@ -213,7 +83,7 @@ _LIMIT_ROW = re.compile(r"^limit-(?P<kind>[A-Z]{2})-m(?P<magnitude>[0-9.]+)$")
 def limits(results: Path) -> dict[tuple[str, float], tuple[float, int]]:
     """The scripted limit's (success, episodes) by (kind, magnitude), from RESULTS/dose.json."""
     out = {}
-    for r in _read(results / DOSE_FILE):
+    for r in read_rows(results / DOSE_FILE):
         if (m := _LIMIT_ROW.match(r["run"])) is not None:
             got = r["perturbed"]
             out[(m["kind"], float(m["magnitude"]))] = (float(got["success"]), int(got["episodes"]))

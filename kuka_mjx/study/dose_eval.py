@@ -1,0 +1,96 @@
+"""Step 1 of a dose study (`sweeps.dose evaluate`): every complete grid run's final policy
+re-evaluated, and the scripted physical limit at each of the grid's (kind, magnitude); rows to
+RESULTS/dose.json after each run, so an interrupted evaluation resumes."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+
+from kuka_mjx import envs
+from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.episodes import run_episodes
+from kuka_mjx.envs.scripted import limit_controller
+from kuka_mjx.runs.config import config_from_json
+from kuka_mjx.runs.evaluate import evaluate_matrix
+from kuka_mjx.runs.rundir import write_atomic
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, grid_runs, parse_run, read_rows
+
+
+def evaluate(
+    results: Path, episodes: int = 20, seed: int = 1000, log: Callable[[str], None] = print, limit: bool = True
+) -> Path:
+    """Re-evaluate every complete grid run not yet in RESULTS/dose.json (see the module doc) and, with
+    `limit`, the scripted physical limit at each of the grid's (kind, magnitude)."""
+    path = results / DOSE_FILE
+    rows = read_rows(path)
+    done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
+    todo = [p for p in grid_runs(results) if p.name not in done]
+    log(f"dose: {len(done)} run(s) evaluated already, {len(todo)} to evaluate ({episodes} episodes per robot)")
+    for i, run in enumerate(todo, 1):
+        g = parse_run(run.name)
+        assert g is not None  # grid_runs keeps only these
+        if g.control is not None:  # each robot's policy under its own error, as trained
+            row = _evaluate_control(run, episodes, seed)
+        else:
+            columns: list[tuple[str, float | None]] = [("base", None)]
+            if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
+                columns.append((f"{g.kind}{config_from_json(run).robots}", g.magnitude))
+            (matrix,) = evaluate_matrix([run], episodes, seed, columns)
+            row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
+            for group, col in zip(GROUPS, matrix):
+                row[group] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
+        rows = [r for r in rows if r["run"] != run.name] + [row]
+        write_atomic(path, json.dumps(rows, indent=1) + "\n")
+        log(f"[{i}/{len(todo)}] {run.name}: " + "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row))
+    if limit:
+        rows = _evaluate_limits(results, rows, episodes, seed, log)
+        write_atomic(path, json.dumps(rows, indent=1) + "\n")
+    return path
+
+
+def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
+    """A control run on its own robots and errors: a policy per robot (independent) or a team that
+    is all perturbed (alone) cannot be moved onto other robots. Episodes per robot are raised so
+    its smallest group gets as many episodes as a shared run's (`episodes` x 30)."""
+    config = config_from_json(run)
+    sizes = [n for n in config.make_scenario().group_sizes.values() if n > 0]
+    per_robot = math.ceil(episodes * pert.DEFAULT_ROBOTS / min(sizes))
+    (matrix,) = evaluate_matrix([run], per_robot, seed, [None])
+    row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
+           "control_episodes_per_robot": per_robot}  # fmt: skip
+    for group in GROUPS:
+        row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
+    return row
+
+
+def _evaluate_limits(
+    results: Path, rows: list[dict], episodes: int, seed: int, log: Callable[[str], None]
+) -> list[dict]:
+    """The scripted physical limit (envs/scripted.py) at every (kind, magnitude) of the grid: every
+    robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`."""
+    grid = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
+    todo = {}
+    for run, g in grid:
+        name = f"limit-{g.kind}-m{pert.magnitude_text(g.magnitude)}"
+        if not any(r["run"] == name and r["episodes_per_robot"] == episodes and r["seed"] == seed for r in rows):
+            todo.setdefault(name, (run, g.kind, g.magnitude))
+    if not todo:
+        return rows
+    config = config_from_json(next(iter(todo.values()))[0])
+    env = envs.make(config.task, config.env)
+    limit = jax.jit(lambda rng, perts: run_episodes(env, perts, rng, episodes, limit_controller(env)))
+    for name, (_, kind, magnitude) in todo.items():
+        scenario = pert.scenario(f"{kind}{config.robots}", config.robots, magnitude)
+        out = jax.device_get(limit(jax.random.PRNGKey(seed), scenario.stacked(env.sensor_size)))
+        n = config.robots * episodes
+        row = {"run": name, "env_steps": 0, "episodes_per_robot": episodes, "seed": seed}
+        row["perturbed"] = {"episodes": n, "success": float(out["all_success"]), "score": float(out["all_score"]),
+                            "length": float(out["all_length"])}  # fmt: skip
+        rows = [r for r in rows if r["run"] != name] + [row]
+        log(f"{name}: the scripted limit succeeds {row['perturbed']['success']:.3f}")
+    return rows
