@@ -115,3 +115,14 @@ def test_bad_columns_are_one_line_and_exit_2(results, tmp_path):
     code, _, err = run_main(transfer.main, [str(results), "--out", str(tmp_path / "m"), "--columns", "DI:99"])
     assert code == 2 and err.count("\n") == 1 and "--columns: 'DI:99'" in err, err
     assert not (tmp_path / "m").exists()
+
+
+def test_interrupted_before_its_first_row_it_leaves_no_empty_out(results, tmp_path, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(transfer, "run_transfer", interrupted)
+    out = tmp_path / "never"
+    code, _, err = run_main(transfer.main, [str(results), "--out", str(out)])
+    assert code == 130 and err.count("\n") == 1, err
+    assert not out.exists()

@@ -254,8 +254,14 @@ def _main(argv: list[str] | None) -> int:
         p.error(f"{args.results} is not a directory")
     try:
         _check_out(args.out)
+        created = not args.out.exists()
         args.out.mkdir(parents=True, exist_ok=True)
-        state = run_transfer(args.results, args.out, cols, args.episodes, args.seed)
+        try:
+            state = run_transfer(args.results, args.out, cols, args.episodes, args.seed)
+        except KeyboardInterrupt:  # interrupted before its first row: leave no empty --out behind
+            if created and not any(args.out.iterdir()):
+                args.out.rmdir()
+            raise
         write_atomic(args.out / "TRANSFER.md", to_markdown(state))
         plot(state, args.out / "transfer.png")
     except RunError as e:
