@@ -8,7 +8,7 @@ import json
 import pytest
 
 from kuka_mjx.study import claims, report
-from tests.test_report_stats import REPS, write_study
+from tests.synthetic import REPS, write_study
 
 
 @pytest.fixture(scope="module")

@@ -11,13 +11,12 @@ training itself are tests/test_reliability.py's, corrupt run files tests/test_fu
 from __future__ import annotations
 
 import math
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as npst
 
@@ -27,24 +26,7 @@ from kuka_mjx.deploy import export, rollout
 from kuka_mjx.runs import evaluate, loop, train
 from kuka_mjx.study import report, sweep, transfer
 from kuka_mjx.tools import bench
-from tests.test_reliability import run_main, snapshot
-
-# Per command; README "Reliability" quotes the total. The suite's cases are the same every run
-# (CI must not pass or fail by draw); KUKA_FUZZ_EXAMPLES=2000 draws that many fresh ones.
-DEEP = os.environ.get("KUKA_FUZZ_EXAMPLES")
-EXAMPLES = int(DEEP or 60)
-
-
-def fuzz_settings(examples: int) -> settings:
-    """Hypothesis settings of every fuzz test: `examples` fixed cases, or fresh ones in deep mode."""
-    return settings(
-        max_examples=examples,
-        deadline=None,
-        suppress_health_check=list(HealthCheck),
-        database=None,
-        derandomize=DEEP is None,
-    )
-
+from tests.helpers import EXAMPLES, fuzz_settings, run_main, snapshot
 
 OPTIONS = {
     train.main: ["--scenario", "--seed", "--steps", "--robots", "--magnitude", "--max-episode-steps", "--eval-every",

@@ -26,8 +26,7 @@ from hypothesis import strategies as st
 
 from kuka_mjx.deploy import export, rollout
 from kuka_mjx.runs import evaluate, metrics, train
-from tests.test_fuzz import DEEP, fuzz_settings
-from tests.test_reliability import cut_before_last_checkpoint, run_main_fd, snapshot
+from tests.helpers import DEEP, cut_before_last_checkpoint, fuzz_settings, run_main_fd, snapshot
 
 # Per command; README "Reliability" quotes the total (fixed cases; KUKA_FUZZ_EXAMPLES: fresh ones).
 EXAMPLES = int(DEEP or 16)

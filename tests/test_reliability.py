@@ -9,7 +9,6 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import errno
-import io
 import math
 import os
 import shutil
@@ -17,7 +16,6 @@ import signal
 import subprocess
 import sys
 import tarfile
-import tempfile
 import time
 from pathlib import Path
 
@@ -30,43 +28,9 @@ from kuka_mjx.runs import loop, rundir, train
 from kuka_mjx.runs.checkpoint import verified_step
 from kuka_mjx.study import sweep
 from tests.conftest import TINY_ARGS, TINY_STEPS
-from tests.helpers import tensorboard_scalars
+from tests.helpers import cut_before_last_checkpoint, run_main, run_main_fd, snapshot, tensorboard_scalars
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def run_main(main, argv: list[str]) -> tuple[int, str, str]:
-    """A CLI's main in-process: (exit code, stdout, stderr); argparse errors exit through SystemExit."""
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            code = main(argv)
-        except SystemExit as e:
-            code = e.code if isinstance(e.code, int) else 0 if e.code is None else 2
-    return code, out.getvalue(), err.getvalue()
-
-
-def run_main_fd(main, argv: list[str]) -> tuple[int, str, str]:
-    """run_main, with what reaches file descriptor 2 directly (a library's logging handler or
-    C++ thread holds the real stderr) added to stderr: the one-line promise is about all of it."""
-    with tempfile.TemporaryFile() as f:
-        sys.stderr.flush()
-        saved = os.dup(2)
-        os.dup2(f.fileno(), 2)
-        try:
-            code, out, err = run_main(main, argv)
-        finally:
-            sys.__stderr__.flush()
-            os.dup2(saved, 2)
-            os.close(saved)
-        f.seek(0)
-        return code, out, f.read().decode(errors="replace") + err
-
-
-def snapshot(path: Path) -> dict[str, bytes]:
-    """Every file's bytes, but the lock file's: each process that takes the lock writes its pid there."""
-    files = (p for p in sorted(path.rglob("*")) if p.is_file() and p.name != rundir.LOCK_NAME)
-    return {str(p.relative_to(path)): p.read_bytes() for p in files}
 
 
 @pytest.fixture()
@@ -75,18 +39,6 @@ def resumable(tiny_run, tmp_path) -> Path:
     metrics.csv has 3 rows, the newest complete checkpoint is at update 2 (2 rows)."""
     src, _ = tiny_run
     return cut_before_last_checkpoint(src, tmp_path / "run")
-
-
-def cut_before_last_checkpoint(src: Path, run: Path) -> Path:
-    """A copy of the finished run `src` at `run`, as the `resumable` fixture describes."""
-    shutil.copytree(src, run)
-    last = max(int(d.name) for d in (run / "checkpoints").iterdir() if d.name.isdigit())
-    shutil.rmtree(run / "checkpoints" / str(last))
-    (run / "checkpoint_digests" / f"{last}.json").unlink()
-    for name in ("final.json", "curves.png"):
-        (run / name).unlink()
-    shutil.rmtree(run / "policy")
-    return run
 
 
 class Killed(BaseException):

@@ -9,7 +9,7 @@ import shutil
 import pytest
 
 from kuka_mjx.study import transfer
-from tests.test_reliability import run_main
+from tests.helpers import run_main
 
 
 @pytest.fixture(scope="module")
