@@ -126,3 +126,14 @@ def test_controls_are_their_own_cells_and_a_table_beside_the_shared_policy(tmp_p
     assert cells[5].startswith("0.75")  # the all-perturbed cell: OF30 at the same magnitude
     assert dose.parse_run(f"OF5-m{m:g}-alone-total-s3") == dose.GridRun("OF", 5, m, "alone-total", 3)
     assert dose.parse_run("base-independent-s0").control == "independent" and dose.parse_run("IV25-s0") is None
+
+
+def test_a_grid_without_base_runs_reports_no_breaking_magnitude(tmp_path):
+    """A controls-only directory (no base-s<k>): the cells and controls are tabled, the breaking
+    magnitude, which is read against base, is '—' (it used to fail reshaping an empty array)."""
+    runs = {f"OF5-m{m:g}-s{k}": (0.97, 0.5) for m in MAGS[:2] for k in range(3)}
+    runs |= {f"OF5-m{MAGS[0]:g}-alone-s{k}": (math.nan, 0.6) for k in range(3)}
+    _write(tmp_path, runs)
+    text = dose.render(tmp_path, reps=200, figures=False)
+    row = next(x for x in text.splitlines() if x.startswith("| 5 | perturbed |"))
+    assert row.endswith("| — |") and "## Controls" in text

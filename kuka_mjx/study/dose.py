@@ -137,8 +137,10 @@ def breaking(row: Sequence[Cell], group: str, base: dict[int, float], reps: int 
     mags = np.array([c.magnitude for c in row])
     grid = (float(mags[0]), float(mags[-1]))
     seeds = sorted(set(base).intersection(*(set(c.seeds) for c in row)))
-    d = np.array([[c.success[group][c.seeds.index(k)] - base[k] for c in row] for k in seeds]).reshape(len(seeds), -1)
-    if len(seeds) < 2 or not np.isfinite(d).all():  # too few seeds, or a group without robots
+    if len(seeds) < 2:  # too few seeds shared with base (or no base run at all)
+        return Breaking(math.nan, math.nan, math.nan, len(seeds), grid)
+    d = np.array([[c.success[group][c.seeds.index(k)] - base[k] for c in row] for k in seeds])
+    if not np.isfinite(d).all():  # a group without robots
         return Breaking(math.nan, math.nan, math.nan, len(seeds), grid)
     value = crossing(mags, d.mean(0))
     rng = np.random.default_rng(0)
