@@ -30,6 +30,11 @@ class Agent(Protocol):
     env: Env
     config: PPOConfig
 
+    @staticmethod
+    def check(config: PPOConfig) -> None:
+        """Whether this agent can run `config`: a ValueError saying why not (TrainConfig.check calls it)."""
+        ...
+
     def init(self, rng: jax.Array, perturbations: pert.Perturbation) -> Any:
         """A fresh run's state."""
         ...
@@ -50,7 +55,8 @@ class Agent(Protocol):
         ...
 
 
-# name -> constructor(config, single-robot env, eval episodes per robot, the run's total env steps)
+# name -> the agent's class: constructor(config, single-robot env, eval episodes per robot, the run's total
+# env steps), and its static check(config)
 AGENTS: dict[str, Callable[[PPOConfig, Env, int, int], Agent]] = {
     "ppo": PPO,  # one policy shared by every robot: the study's learner
     "independent": IndependentPPO,  # one policy per robot, nothing shared: the control

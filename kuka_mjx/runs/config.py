@@ -99,14 +99,12 @@ class TrainConfig:
             validate.whole(flag, self.get(field), lo, hi)
         validate.check_types(self.flat(), field_types())
         check_fields(dataclasses.asdict(self.env))
-        self.ppo.check()
+        if self.agent not in agents.NAMES:
+            raise ValueError(f"agent must be one of {', '.join(agents.NAMES)}, got {self.agent!r}")
+        agents.AGENTS[self.agent].check(self.ppo)
         validate.name("--scenario", self.scenario)
         if self.task not in envs.NAMES:
             raise ValueError(f"task must be one of {', '.join(envs.NAMES)}, got {self.task!r}")
-        if self.agent not in agents.NAMES:
-            raise ValueError(f"agent must be one of {', '.join(agents.NAMES)}, got {self.agent!r}")
-        if self.agent == "independent" and self.ppo.group_weighting != "none":
-            raise ValueError("agent 'independent' trains each robot alone: group_weighting must be 'none'")
         if self.magnitude is not None:  # each kind's own bound is the scenario's check, below
             validate.real("--magnitude", self.magnitude, 0.0, pert.MAX_ANY_MAGNITUDE)
         self.make_scenario()  # unknown scenario or magnitude set, more perturbed robots than robots

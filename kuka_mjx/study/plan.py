@@ -135,8 +135,9 @@ def plan(
         for k in seeds:
             config = dataclasses.replace(base, scenario=name, magnitude=magnitude, seed=k)
             runs.append(Run(config, out / run_name(config)))
+    shared = list(runs)
     for control in controls:
-        for r in list(runs[: len(scenarios) * len(seeds)]):
+        for r in shared:
             try:
                 config = control_config(r.config, control)
             except ControlError:

@@ -17,39 +17,28 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-from brax.envs.base import Env
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.agents.ppo.config import PPOConfig
 from kuka_mjx.agents.ppo.train import PPO, TrainState
 from kuka_mjx.envs.episodes import run_episodes
-from kuka_mjx.envs.wrappers import perturbations_of, training_env
+from kuka_mjx.envs.wrappers import perturbations_of
 
 
 class IndependentPPO(PPO):
     """PPO with one learner per robot; the same interface (kuka_mjx.agents.Agent)."""
 
-    def __init__(self, config: PPOConfig, env: Env, eval_episodes: int, total_env_steps: int = 0):
-        if config.group_weighting != "none":  # a robot alone is one group: nothing to balance
+    @staticmethod
+    def check(config: PPOConfig) -> None:
+        """PPO's checks, and no group weighting: a robot alone is one group, with nothing to balance."""
+        PPO.check(config)
+        if config.group_weighting != "none":
             raise ValueError("agent 'independent' trains each robot alone: group_weighting must be 'none'")
-        super().__init__(config, env, eval_episodes, total_env_steps)
 
-    def init(self, rng: jax.Array, perturbations: pert.Perturbation) -> TrainState:
-        """A fresh run: new networks for every robot (each from its own key), new episodes."""
-        k_policy, k_value, k_env, rng = jax.random.split(rng, 4)
+    def _init_learners(self, k_policy: jax.Array, k_value: jax.Array, perturbations: pert.Perturbation) -> Any:
+        """New networks for every robot, each from its own key."""
         robots = perturbations.perturbed.shape[0]
-        params, opt_state, normalizer = jax.vmap(self._init_learner)(
-            jax.random.split(k_policy, robots), jax.random.split(k_value, robots)
-        )
-        return TrainState(
-            params=params,
-            opt_state=opt_state,
-            normalizer=normalizer,
-            env_state=training_env(self.env, perturbations).reset(k_env),
-            rng=rng,
-            env_steps=jnp.zeros((), jnp.int32),
-            updates=jnp.zeros((), jnp.int32),
-        )
+        return jax.vmap(self._init_learner)(jax.random.split(k_policy, robots), jax.random.split(k_value, robots))
 
     def _update(self, ts: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         rng, k_collect, k_sgd = jax.random.split(ts.rng, 3)

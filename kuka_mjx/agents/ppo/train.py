@@ -73,7 +73,7 @@ class PPO:
         """`total_env_steps`: the run's budget, over which `anneal_learning_rate` decays the rate."""
         if config.anneal_learning_rate and total_env_steps < 1:
             raise ValueError("anneal_learning_rate needs the run's total_env_steps")
-        config.check()
+        self.check(config)
         self.config = config
         self.total_env_steps = total_env_steps
         self.env = env
@@ -112,10 +112,15 @@ class PPO:
 
     # -- state --------------------------------------------------------------------
 
+    @staticmethod
+    def check(config: PPOConfig) -> None:
+        """Whether this agent can run `config` (ValueError why not): PPOConfig's own checks."""
+        config.check()
+
     def init(self, rng: jax.Array, perturbations: pert.Perturbation) -> TrainState:
         """A fresh run: new networks, new episodes for every robot."""
         k_policy, k_value, k_env, rng = jax.random.split(rng, 4)
-        params, opt_state, normalizer = self._init_learner(k_policy, k_value)
+        params, opt_state, normalizer = self._init_learners(k_policy, k_value, perturbations)
         return TrainState(
             params=params,
             opt_state=opt_state,
@@ -125,6 +130,12 @@ class PPO:
             env_steps=jnp.zeros((), jnp.int32),
             updates=jnp.zeros((), jnp.int32),
         )
+
+    def _init_learners(
+        self, k_policy: jax.Array, k_value: jax.Array, perturbations: pert.Perturbation
+    ) -> tuple[Any, optax.OptState, Any]:
+        """The run's learner state: one, shared by every robot."""
+        return self._init_learner(k_policy, k_value)
 
     def _init_learner(self, k_policy: jax.Array, k_value: jax.Array) -> tuple[Any, optax.OptState, Any]:
         """New networks, their optimiser state and an empty observation normaliser."""
