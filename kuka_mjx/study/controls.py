@@ -13,6 +13,17 @@ and the reports keep it apart from the run it controls:
   independent  the shared run's robots and budget, one policy per robot (agent "independent"):
                what no sharing at all gives each robot
 
+and one robust method, planned the same way so it pairs seed by seed with the run it tries to mend:
+
+  oversampled-history
+               the clean robots as in the shared run, and the perturbed robots' error simulated on
+               as many robots as the whole fleet (OF5 of 30: 25 clean + 30 OF robots), each robot
+               getting the shared run's env steps (so the same updates, 55/30 of the env steps);
+               with the history observation, so the one policy can tell a pushed robot from a
+               clean one. In simulation the number of robots carrying a modelled error is a choice:
+               this gives the minority the experience a fleet of its own would get, without taking
+               any from the clean robots
+
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
 """
@@ -20,13 +31,17 @@ controller (kuka_mjx.envs.scripted), neither trained here.
 from __future__ import annotations
 
 import dataclasses
+import re
 
+from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import TrainConfig
 
 CONTROLS: dict[str, str] = {
     "alone": "the perturbed robots alone, the shared run's env steps per robot",
     "alone-total": "the perturbed robots alone, the shared run's env steps in all",
     "independent": "the shared run's robots and budget, one policy per robot",
+    "oversampled-history": "the method: the perturbed robots' error on as many robots as the fleet, "
+    "the clean ones kept, the same env steps per robot, the history observation",
 }
 
 
@@ -45,6 +60,8 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         raise ControlError(f"{config.scenario} has no perturbed robots to train alone")
     if team == config.robots:  # the run is its own alone control already
         raise ControlError(f"{config.scenario} perturbs all {config.robots} robots: it is its own '{control}'")
+    if control == "oversampled-history":
+        return _oversampled(config, team)
     alone = dataclasses.replace(config, robots=team)
     if control == "alone-total":
         return alone
@@ -53,6 +70,22 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         alone,
         total_steps=max(1, round(config.total_steps * share)),
         eval_every=max(1, round(config.eval_every * share)),
+    )
+
+
+def _oversampled(config: TrainConfig, team: int) -> TrainConfig:
+    """`config` with its one perturbed term carried by `config.robots` robots beside its clean ones."""
+    term = re.fullmatch(rf"({'|'.join(pert.KINDS)}){team}", config.scenario)
+    if term is None:  # several kinds, or a -large/-multi scenario: no one term to replicate
+        raise ControlError(f"oversampled-history needs a one-kind scenario such as OF5, got {config.scenario}")
+    robots = config.robots - team + config.robots
+    scale = robots / config.robots  # the same env steps per robot, so the same updates and evaluations
+    return dataclasses.replace(
+        config.with_fields(observation="history"),
+        scenario=f"{term.group(1)}{config.robots}",
+        robots=robots,
+        total_steps=round(config.total_steps * scale),
+        eval_every=round(config.eval_every * scale),
     )
 
 

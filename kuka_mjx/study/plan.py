@@ -142,7 +142,7 @@ def plan(
                 config = control_config(r.config, control)
             except ControlError:
                 continue
-            runs.append(Run(config, out / run_name(config, control)))
+            runs.append(Run(config, out / run_name(r.config, control)))  # named after the run it controls
     return runs
 
 
