@@ -11,7 +11,7 @@ from kuka_mjx.stop import STOP
 
 def _run(module: str) -> int:
     STOP.early()
-    # Imported here on purpose, after the handler (tests/test_imports.py: the one dynamic import).
+    # Imported here on purpose, after the handler (tests/project/test_imports.py: the one dynamic import).
     return import_module(module).main()
 
 

@@ -107,7 +107,7 @@ def exported_run(tmp_path_factory) -> ExportedRun:
 
 # The default configuration at a tiny scale: 4 robots, each update one 1200-step unroll per
 # robot (4,800 env steps), three updates, an evaluation of 150-step episodes after each.
-# tests/data/tiny_metrics.csv pins its numbers (tests/test_regression.py).
+# tests/data/tiny_metrics.csv pins its numbers (tests/project/test_regression.py).
 TINY = {
     "scenario": "IF2",
     "robots": 4,

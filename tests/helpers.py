@@ -17,6 +17,10 @@ from hypothesis import HealthCheck, settings
 
 from kuka_mjx.runs.rundir import LOCK_NAME
 
+# The checkout's root and the suite's stored data, the same from a test module in any folder of tests/.
+ROOT = Path(__file__).resolve().parent.parent
+DATA = ROOT / "tests" / "data"
+
 # (field, the wanted row, row index) -> None: the cell must be equal; else (rel, abs): |got - want|
 # may be max(rel * |want|, abs), as pytest.approx. Two nans are equal (a group without robots).
 Tolerance = Callable[[str, dict[str, str], int], "tuple[float, float] | None"]

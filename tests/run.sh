@@ -2,9 +2,10 @@
 # Installs what the test suite needs on a fresh Debian machine and runs it.
 # System: libosmesa6 for headless MuJoCo rendering. Python: a venv with the project and its
 # [test] extra: .venv for the machine's python3, .venv-X.Y for PYTHON=pythonX.Y (any of 3.11-3.13).
-# Extra pytest arguments pass through (e.g. -n 0, a test file). The tests marked slow (learning
-# signals, programs no other test shares, worker processes: pyproject.toml) are left out unless
-# --all or a -m of your own is given; CI runs them too (.ci/run).
+# Extra pytest arguments pass through (e.g. -n 0, a test file such as tests/envs/test_reach.py, or
+# a folder: tests/<part>/ tests kuka_mjx/<part>/, tests/project/ the whole project). The tests
+# marked slow (learning signals, programs no other test shares, worker processes: pyproject.toml)
+# are left out unless --all or a -m of your own is given; CI runs them too (.ci/run).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 if ! ldconfig -p 2>/dev/null | grep -q libOSMesa; then

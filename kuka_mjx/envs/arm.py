@@ -37,7 +37,7 @@ def believed_pose(s: dict[str, Any], delta: Any, xp: Any, frames: bool = True) -
 
     A change of joint i turns everything beyond it about joint i's axis through its anchor. Applied
     from the last joint to the first, each turn uses an axis that the later ones did not move, so the
-    result is the forward kinematics at q + delta exactly (tests/test_parity.py checks it against
+    result is the forward kinematics at q + delta exactly (tests/envs/test_parity.py checks it against
     mj_kinematics), at the cost of 7 small rotations instead of a kinematics pass. Each turn is
     written v + (R - I) v (Rodrigues): with delta = 0 every pose comes back bit for bit.
     `frames=False` moves the joint chain and the fingertip point only (what the reward needs).

@@ -6,7 +6,7 @@ observation — is the MJX task's own xp-generic functions (reach.py, arm.py,
 reach_observation.py) called with `xp=np`, so the two cannot drift apart. The fingertip
 Jacobian comes from `ik.site_jacobian` on `data.xanchor`/`data.xaxis` (inside
 `arm.ik_joint_step`): for the arm's chain of hinges it equals `mujoco.mj_jacSite`
-(tests/test_parity.py checks this), and calling it keeps a single IK implementation.
+(tests/envs/test_parity.py checks this), and calling it keeps a single IK implementation.
 
 A robot's perturbation is the one `perturbations.scenario(name, robots).stacked(OBS_SIZE)` gives
 robot `robot`, converted to numpy, applied by the same `Perturbation` methods and task
@@ -19,7 +19,7 @@ true angles), so renders show the arm where it is, and the robot's belief is der
 (`believed_pose` at the readings, less the base offset); MJX simulates the belief and derives
 the truth. The parity test checks that the two agree.
 
-Parity with MJX (tests/test_parity.py), for both arms. The kinematic arm (the default)
+Parity with MJX (tests/envs/test_parity.py), for both arms. The kinematic arm (the default)
 applies the same `position_control` law and then `mj_kinematics`. The dynamic arm's step is
 C MuJoCo's `mj_step2` then `mj_step1`, the order ReachEnv._physics_step uses, so `data`
 kinematics always match `qpos`; both use the MJCF's Euler integrator with implicit joint

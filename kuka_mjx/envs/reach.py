@@ -24,7 +24,7 @@ fingertip (reward, success) is `believed_pose` at the true angles plus the base 
 At a reset the arm is homed by its readings: readings at the home pose, true joints at home
 less the encoder error. With every error zero each stage is the identity bit for bit, and the
 computations the paper's kinds go through are the ones they always were (XLA's fusion, and so
-float rounding, depends on them: tests/test_regression.py pins the numbers).
+float rounding, depends on them: tests/project/test_regression.py pins the numbers).
 
 The task math (observation, distance, reward, command handling) is written once, over an
 array module `xp`, and shared with the plain-MuJoCo twin in kuka_mjx.mujoco_reach.
@@ -395,7 +395,7 @@ def delay_line(history: Any, value: Any, delay: Any, t: Any, xp: Any) -> tuple[A
         history = history.at[t % size].set(value)
     # Delay 0 selects `value` itself, not its copy read back. Where the select sits matters: on
     # the action (here) XLA compiles the undelayed path to the bit as before; a select on the
-    # target, just before IK, changed the tiny run's rounding (tests/test_regression.py).
+    # target, just before IK, changed the tiny run's rounding (tests/project/test_regression.py).
     return xp.where(delay == 0, value, history[(t - delay) % size]), history
 
 

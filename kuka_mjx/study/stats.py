@@ -15,7 +15,7 @@ know about the bootstrap", sec. 5.2): it is read at the level 1 - 2 Phi(-sqrt(n 
 t(1 - alpha / 2, n - 1)) of the bootstrap distribution instead of 1 - alpha (98.3 % at ten
 seeds for a 95 % interval). The plain percentile interval is too narrow at ten seeds: on null
 data shaped like final success rates, 8-11 % of two-scenario comparisons excluded 0 instead of
-5 %; expanded, 3.5-6 % (tests/test_report_stats.py measures the rule the report uses). With
+5 %; expanded, 3.5-6 % (tests/study/test_report_stats.py measures the rule the report uses). With
 fewer than MIN_SEEDS seeds no interval decides anything: at three seeds a plain bootstrap
 comparison false-alarms 10-27 % of the time, even pooled over 8 scenarios of 3 seeds each 8 %,
 and an exact permutation test cannot reach 5 % (its smallest two-sided p-value with 3 + 3 seeds

@@ -12,7 +12,7 @@ original PyBullet arm took a median 516 and at most 591 steps (the far corner 0.
 The PyBullet measurement drives the released kuka.py's arm (kuka_with_gripper2.sdf, POSITION_CONTROL
 with force 200, maxVelocity 0.35, positionGain 0.3, velocityGain 1, 240 Hz, gravity on), jumps
 every joint's target by 0.5, 0.05, 0.005 and 0.0005 rad from its start pose and records the angles
-step by step: the fixture tests/test_arm.py checks `envs.reach.position_control` against.
+step by step: the fixture tests/envs/test_arm.py checks `envs.reach.position_control` against.
 """
 
 from __future__ import annotations

@@ -18,8 +18,7 @@ from kuka_mjx import runs as run_io
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs import train
 from tests.conftest import TINY_ARGS, TINY_STEPS
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers import ROOT
 
 
 def read_csv(path: Path) -> list[dict[str, str]]:

@@ -14,7 +14,8 @@ import tomllib
 import zipfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers import ROOT
+
 SCRIPTS = {
     "kuka-train", "kuka-sweep", "kuka-report", "kuka-transfer", "kuka-evaluate", "kuka-rollout", "kuka-export",
     "kuka-bench", "kuka-dose",

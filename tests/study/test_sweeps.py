@@ -1,6 +1,6 @@
 """sweeps/: a tiny batched sweep equals the same runs one by one; resume; bad input; its report; Ray.
 
-The report's statistics and claims on synthetic runs: tests/test_report_stats.py.
+The report's statistics and claims on synthetic runs: tests/study/test_report_stats.py.
 """
 
 from __future__ import annotations
@@ -24,9 +24,8 @@ from kuka_mjx.runs.metrics import LOSS_FIELDS
 from kuka_mjx.study import report, results, sweep
 from kuka_mjx.study import sweep as sweep_cli
 from tests.conftest import TINY, TINY_STEPS
-from tests.helpers import metric_differences, tensorboard_scalars
+from tests.helpers import ROOT, metric_differences, tensorboard_scalars
 
-ROOT = Path(__file__).resolve().parent.parent
 TINY_SWEEP_ARGS = [
     "--robots", str(TINY["robots"]), "--steps", str(TINY["total_steps"]), "--eval-every", str(TINY["eval_every"]),
     "--eval-episodes", str(TINY["eval_episodes"]), "--max-episode-steps", str(TINY["max_episode_steps"]),
@@ -386,7 +385,7 @@ def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_r
 
     for name in ("base-s0", "base-s1"):
         shutil.copytree(tiny_sweep[0] / name, out / name)
-    dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)  # the limit: tests/test_scripted.py
+    dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)  # the limit: tests/envs/test_scripted.py
     rows = {r["run"]: r for r in json.loads((out / dose.DOSE_FILE).read_text())}
     assert sorted(rows) == sorted(["base-s0", "base-s1", *names])
     assert rows["IF2-m0.02-s0"]["perturbed"]["episodes"] == 4 and "perturbed" not in rows["base-s0"]

@@ -28,9 +28,7 @@ from kuka_mjx.runs import loop, rundir, train
 from kuka_mjx.runs.checkpoint import verified_step
 from kuka_mjx.study import sweep
 from tests.conftest import TINY_ARGS, TINY_STEPS
-from tests.helpers import cut_before_last_checkpoint, run_main, run_main_fd, snapshot, tensorboard_scalars
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers import ROOT, cut_before_last_checkpoint, run_main, run_main_fd, snapshot, tensorboard_scalars
 
 
 @pytest.fixture()

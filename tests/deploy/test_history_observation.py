@@ -1,6 +1,6 @@
 """The "history" observation (issue 12) end to end: train, export, deploy in C MuJoCo.
 
-Its formula and MJX/C-MuJoCo parity: tests/test_parity.py.
+Its formula and MJX/C-MuJoCo parity: tests/envs/test_parity.py.
 """
 
 from __future__ import annotations

@@ -159,7 +159,7 @@ def test_workspace_clamps_the_target_and_lets_it_come_back(env, env_reset, env_s
 def test_dynamic_arm_joint_speed_cap_holds_and_binds(dynamic_env):
     """Dynamic arm: joint targets move at most max_joint_speed x dt per physics step; a full-speed
     command asks for more, so the cap is what limits it (the whole step is scaled, keeping its
-    direction). The kinematic arm's per-joint cap: tests/test_arm.py."""
+    direction). The kinematic arm's per-joint cap: tests/envs/test_arm.py."""
     env, env_reset, env_step = dynamic_env, dynamic_env.jit_reset, dynamic_env.jit_step
     cap = np.asarray(env.config.max_joint_speed) * env.mj_model.opt.timestep
     state = env_reset(jax.random.PRNGKey(9))

@@ -13,9 +13,11 @@ move far more: the reward's distance weight 10 -> 10.1 moves 22 cells (up to 1.8
 sign of the observation offset 27 (up to 1.1e-1), PPO's clipping epsilon 0.2 -> 0.19 12 (up
 to 5.2e-2).
 
-    MUJOCO_GL=osmesa .venv/bin/python tests/test_regression.py            # rewrite the stored copy
-    MUJOCO_GL=osmesa .venv/bin/python tests/test_regression.py --measure  # spread across ISAs / cores
-    MUJOCO_GL=osmesa .venv/bin/python tests/test_regression.py --measure "AVX (no FMA)"  # one of them
+From the checkout's root (a module of the tests package, so that it imports tests.helpers):
+
+    MUJOCO_GL=osmesa .venv/bin/python -m tests.project.test_regression            # rewrite the stored copy
+    MUJOCO_GL=osmesa .venv/bin/python -m tests.project.test_regression --measure  # spread across ISAs / cores
+    MUJOCO_GL=osmesa .venv/bin/python -m tests.project.test_regression --measure "AVX (no FMA)"  # one of them
 """
 
 from __future__ import annotations
@@ -25,14 +27,15 @@ import io
 from pathlib import Path
 
 import pytest
-from helpers import metric_differences, read_csv  # noqa: I001 (tests/ is on the path, as a script too)
 
-FIXTURE = Path(__file__).parent / "data" / "tiny_metrics.csv"
+from tests.helpers import DATA, ROOT, metric_differences, read_csv
+
+FIXTURE = DATA / "tiny_metrics.csv"
 # Round one's configuration (the MuJoCo-servo arm at the iiwa's rated joint speeds, Brax's loss
 # with GAE(0.95) recomputed in every minibatch of 20-step unrolls), the only run of that arm and
 # loss in the suite. Written on an Intel CPU at b83f426 and checked here on any other: the
 # cross-CPU case itself. (Its `--preset legacy` is retired; these fields are what it set.)
-LEGACY_FIXTURE = Path(__file__).parent / "data" / "tiny_metrics_legacy.csv"
+LEGACY_FIXTURE = DATA / "tiny_metrics_legacy.csv"
 LEGACY_TINY = {
     "scenario": "IF2", "robots": 4, "total_steps": 3200, "eval_every": 1280, "eval_episodes": 1,
     "max_episode_steps": 150,
@@ -135,10 +138,9 @@ def test_the_guard_fails_on_a_small_change_of_behaviour():
 def _tiny_metrics() -> str:
     import tempfile
 
-    from conftest import TINY  # noqa: I001 (run from tests/ as a script)
-
     from kuka_mjx import runs
     from kuka_mjx.runs.config import TrainConfig
+    from tests.conftest import TINY
 
     with tempfile.TemporaryDirectory() as tmp:
         runs.train_runs([TrainConfig.of(**TINY)], [Path(tmp) / "tiny"], log=lambda _: None)
@@ -164,10 +166,10 @@ def _measure(only: list[str]) -> None:
     for name, (env, prefix) in variants.items():
         if only and name not in only:
             continue
-        cmd = [*prefix, sys.executable, __file__, "--print"]
+        cmd = [*prefix, sys.executable, "-m", __spec__.name, "--print"]
         with tempfile.TemporaryDirectory() as cache:  # the cache key ignores the core count
             env = {**os.environ, **env, "KUKA_MJX_CACHE": cache}
-            got = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
+            got = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, check=True).stdout
         spread = relative_spread(got, want)
         top = ", ".join(f"{f} {spread[f]:.1e}" for f in sorted(spread, key=spread.get, reverse=True)[:4])
         print(f"{name:18s} {len(differences(got, want))} cells beyond tolerance; largest relative: {top}", flush=True)

@@ -6,12 +6,12 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
-from conftest import TINY
 
 from kuka_mjx import agents
 from kuka_mjx import runs as run_io
 from kuka_mjx.deploy import policy as policy_io
 from kuka_mjx.runs.config import TrainConfig, make_algo
+from tests.conftest import TINY
 
 # Two runs in one program, the same seed: all robots clean, and the last robot under OF.
 SCENARIOS = ("base", "OF1")

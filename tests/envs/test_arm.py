@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,8 +11,9 @@ import pytest
 
 from kuka_mjx.envs.reach import ORIGINAL_MAX_JOINT_SPEED, ReachConfig, load_model, position_control
 from kuka_mjx.tools import arm_probe
+from tests.helpers import DATA
 
-FIXTURE = Path(__file__).parent / "data" / "pybullet_position_control.json"
+FIXTURE = DATA / "pybullet_position_control.json"
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 """study/dose.py on synthetic evaluations with a known answer: the breaking magnitude's crossing,
-its interval, the tables and phase maps; a real grid's evaluation is in tests/test_sweeps.py."""
+its interval, the tables and phase maps; a real grid's evaluation is in tests/study/test_sweeps.py."""
 
 from __future__ import annotations
 

@@ -11,11 +11,11 @@ from __future__ import annotations
 import importlib.metadata
 import re
 import tomllib
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.helpers import ROOT
+
 PINNED = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "brax", "flax")
 
 REGRESSION = (

@@ -17,7 +17,7 @@ def test_constant_learning_rate_runs_and_reports_it(tmp_path):
     config = run_io.TrainConfig.of(
         scenario="OF1", robots=2, total_steps=640, eval_every=320, eval_episodes=1, max_episode_steps=20,
         adaptive_kl=False, learning_rate=3e-4, unroll_length=20, unrolls_per_update=8,
-        anneal_learning_rate=False,  # constant: the default anneals (tests/test_ppo_schedule.py)
+        anneal_learning_rate=False,  # constant: the default anneals (tests/agents/test_ppo_schedule.py)
     )  # fmt: skip
     run_io.train_runs([config], [tmp_path / "run"], log=lambda _: None)
     with open(tmp_path / "run" / "metrics.csv", newline="") as f:

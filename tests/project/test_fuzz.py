@@ -5,7 +5,7 @@ tiny finished run byte-identical afterwards (none of these commands is meant to 
 The heavy work behind each command is replaced by a stub (training, evaluation, a rollout's
 episodes, the benchmark's measurements, the transfer matrix's evaluations): what is fuzzed is
 everything before it (parsing, validation, run-directory and output checks); the faults of
-training itself are tests/test_reliability.py's, corrupt run files tests/test_fuzz_files.py's.
+training itself are tests/project/test_reliability.py's, corrupt run files tests/project/test_fuzz_files.py's.
 """
 
 from __future__ import annotations

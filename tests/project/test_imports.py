@@ -11,7 +11,9 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-PACKAGE = Path(__file__).resolve().parent.parent / "kuka_mjx"
+from tests.helpers import ROOT
+
+PACKAGE = ROOT / "kuka_mjx"
 # (file, imported module) -> why it is imported inside a function
 DEFERRED = {
     ("deploy/render.py", "kuka_mjx.envs"): "MuJoCo is imported only after the GL backend is chosen",
