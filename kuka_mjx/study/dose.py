@@ -36,7 +36,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.cache import enable_compilation_cache
 from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
-from kuka_mjx.study import stats
+from kuka_mjx.study import dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_eval import evaluate
 from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, grid_runs, parse_run, read_rows
@@ -222,6 +222,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
             caption = f"*{png.stem}: mean success per group and its interval; {stats.MEAN.caption()}.*"
             out += [f"![{png.stem}]({png.name})", "", caption, ""]
     out += _controls_table(every, est, limit)
+    out += dose_compare.controls_tests(every, reps) + dose_compare.method_tests(every, reps)
     return "\n".join(out)
 
 

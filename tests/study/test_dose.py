@@ -11,7 +11,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose
+from kuka_mjx.study import dose, dose_compare
 
 MAGS = (0.001, 0.002, 0.004, 0.008)
 
@@ -137,3 +137,43 @@ def test_a_grid_without_base_runs_reports_no_breaking_magnitude(tmp_path):
     text = dose.render(tmp_path, reps=200, figures=False)
     row = next(x for x in text.splitlines() if x.startswith("| 5 | perturbed |"))
     assert row.endswith("| — |") and "## Controls" in text
+
+
+def _cell(count, control, perturbed, clean=None):
+    seeds = tuple(range(len(perturbed)))
+    clean = [math.nan] * len(perturbed) if clean is None else clean
+    return dose.Cell("OF", count, 0.005, seeds, {"clean": np.array(clean), "perturbed": np.array(perturbed)}, control)
+
+
+def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_within_the_margin():
+    """The goal as the issue states it: the perturbed group within 0.05 of max(alone, all perturbed),
+    the clean group within 0.05 of the shared policy's; a verdict only from Holm-adjusted p."""
+    shared = _cell(5, None, [0.50, 0.55, 0.60, 0.50, 0.55], [1.0, 1.0, 0.99, 1.0, 1.0])
+    alone = _cell(5, "alone", [0.50, 0.50, 0.55, 0.60, 0.50])
+    every_robot = _cell(30, None, [0.85, 0.80, 0.90, 0.85, 0.80])
+
+    def verdicts(method_perturbed, method_clean):
+        method = _cell(5, dose_compare.METHOD, method_perturbed, method_clean)
+        lines = dose_compare.method_tests([shared, alone, every_robot, method], reps=2000)
+        rows = [x for x in lines if x.startswith("| OF5")]
+        assert all("all perturbed (the higher)" in r for r in rows[:1])  # 0.84 mean beats alone's 0.53
+        return [r.rsplit("|", 2)[1].strip() for r in rows], lines[-2]
+
+    near = [0.84, 0.86, 0.88, 0.85, 0.83]
+    assert verdicts(near, [1.0, 0.99, 1.0, 1.0, 1.0]) == (["shown", "shown"], "- OF5 at 0.005 m: goal reached.")
+    far = [0.55, 0.50, 0.60, 0.52, 0.58]  # where the plain policy is: far below all perturbed
+    got, summary = verdicts(far, [1.0, 0.99, 1.0, 1.0, 1.0])
+    assert got == ["refuted", "shown"] and summary.endswith("goal missed.")
+    noisy = [0.95, 0.55, 0.90, 0.60, 0.85]  # a mean within the margin, seeds too spread to tell
+    assert verdicts(noisy, [1.0, 0.99, 1.0, 1.0, 1.0])[0][0] == "undecided"
+
+
+def test_the_controls_tests_adjust_their_whole_table_by_holm():
+    shared = _cell(5, None, [0.9, 0.95, 0.92, 0.97, 0.93])
+    alone = _cell(5, "alone", [0.5, 0.55, 0.6, 0.52, 0.58])
+    total = _cell(5, "alone-total", [0.7, 0.75, 0.8, 0.72, 0.78])
+    lines = dose_compare.controls_tests([shared, alone, total], reps=2000)
+    rows = [[c.strip() for c in x.split("|")[1:-1]] for x in lines if x.startswith("| OF5")]
+    assert [r[1] for r in rows] == ["shared − alone", "shared − alone-total", "alone-total − alone"]
+    p, holm = np.array([float(r[3]) for r in rows]), np.array([float(r[4]) for r in rows])
+    assert np.all(holm >= p) and rows[0][2].startswith("+0.38")  # 0.934 - 0.55, seed-paired

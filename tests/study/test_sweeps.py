@@ -334,6 +334,23 @@ def test_controls_plan_their_own_runs_beside_the_shared_ones():
         sweep.parse_controls("alone,together")
 
 
+def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_the_clean_robots():
+    """OF5 of 30 -> 25 clean + 30 OF robots, the same env steps per robot (so the same updates and
+    evaluations), the history observation; named after the run it mends; one-kind scenarios only."""
+    base = dataclasses.replace(tiny("base", 0), robots=30, total_steps=2_400_000, eval_every=480_000)
+    runs = sweep.plan(base, [("OF5", 0.005), "IF5+OF5"], [2], Path("o"), sweep.parse_controls("oversampled-history"))
+    by = {r.name: r.config for r in runs}
+    shared, method = by["OF5-m0.005-s2"], by["OF5-m0.005-oversampled-history-s2"]
+    assert (method.scenario, method.robots, method.magnitude) == ("OF30", 55, 0.005)
+    assert method.make_scenario().group_sizes == {"all": 55, "clean": 25, "perturbed": 30}
+    assert method.make_scenario().terms[-1] == shared.make_scenario().terms[-1] == (("OF", 0.005),)
+    assert method.get("observation") == "history" and shared.get("observation") == "paper"
+    assert (method.num_updates, method.updates_per_eval) == (shared.num_updates, shared.updates_per_eval)
+    assert method.total_steps == 4_400_000 and method.seed == 2
+    assert not any("IF5+OF5" in n and "oversampled" in n for n in by)  # two kinds: nothing to replicate
+    assert sweep.RUN_DIR.match("OF5-m0.005-oversampled-history-s2")["control"] == "oversampled-history"
+
+
 def test_the_report_pools_a_control_apart_from_the_run_it_controls():
     config = tiny("OF5", 0)
     shared = results.RunData("OF5-s0", config, True, {})

@@ -1,0 +1,140 @@
+"""The dose report's tests: each control against the shared run, and the robust method against its goal.
+
+Every difference pairs seeds (seed k starts every run of a cell from the same rng: the same networks
+where their shapes agree) and is read with stats.PAIRED; each table's p-values are adjusted together
+by Holm, and a verdict is drawn only from an adjusted p-value.
+
+The method's goal is the issue's, as stated: the perturbed group's success within `MARGIN` of the
+higher of its *alone* control and the *all perturbed* run (the higher by mean over seeds), and the
+clean group no worse than the shared policy's, within the same margin. Both are tests against
+-MARGIN, not against 0: "within 0.05" is shown where the difference's interval lies above -0.05
+(adjusted p < 0.05), refuted where it lies below, undecided otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from kuka_mjx import perturbations as pert
+from kuka_mjx.study import stats
+from kuka_mjx.study.dose_grid import Cell
+
+MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
+METHOD = "oversampled-history"  # study.controls: the robust method's run
+# (first, second): first - second, the perturbed group, for every controlled cell that has both
+CONTRASTS = (
+    ("shared", "alone"),
+    ("shared", "alone-total"),
+    ("alone-total", "alone"),
+    ("shared", "independent"),
+)
+
+
+def _arm(every: Sequence[Cell], kind: str, count: int, magnitude: float, control: str | None) -> Cell | None:
+    return next(
+        (c for c in every if (c.kind, c.count, c.magnitude, c.control) == (kind, count, magnitude, control)), None
+    )
+
+
+def _cell(kind: str, count: int, magnitude: float) -> str:
+    return f"{kind}{count} at {magnitude:g} {pert.KIND_BY_NAME[kind].unit}".rstrip()
+
+
+def _paired(a: Cell, b: Cell, ga: str, gb: str, reps: int, null: float = 0.0) -> stats.Difference:
+    """a's group `ga` minus b's group `gb` over the seeds both have."""
+    seeds = sorted(set(a.seeds) & set(b.seeds))
+    x = np.array([a.success[ga][a.seeds.index(k)] for k in seeds])
+    y = np.array([b.success[gb][b.seeds.index(k)] for k in seeds])
+    return stats.compare_paired([x], [y], reps, null=null)
+
+
+def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
+    """The table of CONTRASTS with Holm over all its rows."""
+    cells = sorted({(c.kind, c.count, c.magnitude) for c in every if c.control is not None})
+    rows = []
+    for kind, count, m in cells:
+        for first, second in CONTRASTS:
+            a = _arm(every, kind, count, m, None if first == "shared" else first)
+            b = _arm(every, kind, count, m, None if second == "shared" else second)
+            if a is not None and b is not None:
+                d = _paired(a, b, "perturbed", "perturbed", reps)
+                rows.append((_cell(kind, count, m), f"{first} − {second}", d))
+    if not rows:
+        return []
+    adjusted = stats.holm([d.p for *_, d in rows])
+    out = [
+        "## Controls against the shared run",
+        "",
+        f"The perturbed group's success, first arm minus second, seed-paired [{stats.PAIRED.caption()}]; "
+        f"p against 0, and Holm's adjusted p over the {len(rows)} rows of this table.",
+        "",
+        "| cell | difference | value [interval] (seeds) | p | Holm p |",
+        "|---|---|---|---|---|",
+    ]
+    for (cell, name, d), adj in zip(rows, adjusted):
+        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} |")
+    return out + [""]
+
+
+def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
+    """The robust method against its goal in every cell where it ran, Holm over the table."""
+    rows = []
+    for c in sorted((c for c in every if c.control == METHOD), key=lambda c: (c.kind, c.count, c.magnitude)):
+        cell = _cell(c.kind, c.count, c.magnitude)
+        shared = _arm(every, c.kind, c.count, c.magnitude, None)
+        targets = [
+            t
+            for t in (
+                _arm(every, c.kind, c.count, c.magnitude, "alone"),
+                _arm(every, c.kind, pert.DEFAULT_ROBOTS, c.magnitude, None),
+            )
+            if t is not None
+        ]
+        if targets:
+            target = max(targets, key=lambda t: float(np.mean(t.success["perturbed"])))
+            label = "alone" if target.control == "alone" else "all perturbed"
+            d = _paired(c, target, "perturbed", "perturbed", reps, -MARGIN)
+            rows.append((cell, f"perturbed: method − {label} (the higher)", d))
+        if shared is not None:
+            rows.append((cell, "clean: method − shared", _paired(c, shared, "clean", "clean", reps, -MARGIN)))
+    if not rows:
+        return []
+    adjusted = stats.holm([d.p for *_, d in rows])
+    out = [
+        f"## The robust method ({METHOD}) against its goal",
+        "",
+        f"Goal: the perturbed group within {MARGIN} of the higher of *alone* and *all perturbed*, and the clean "
+        f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
+        f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
+        f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
+        "The method's networks differ from the controls' in their first layer (the history observation), "
+        "so a seed pairs the rng, not every weight.",
+        "",
+        f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
+        "|---|---|---|---|---|---|",
+    ]
+    by_cell: dict[str, list[str]] = {}
+    for (cell, name, d), adj in zip(rows, adjusted):
+        by_cell.setdefault(cell, []).append(verdict(d, adj))
+        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} | {verdict(d, adj)} |")
+    out.append("")
+    for cell, verdicts in by_cell.items():  # reached only if both of its rows are shown
+        reached = len(verdicts) == 2 and all(v == "shown" for v in verdicts)
+        missed = "refuted" in verdicts
+        out.append(f"- {cell}: goal {'reached' if reached else 'missed' if missed else 'not decided'}.")
+    return out + [""]
+
+
+def verdict(d: stats.Difference, adjusted_p: float) -> str:
+    """shown / refuted / undecided for "the difference is above -MARGIN", from its adjusted p (and
+    stats.MIN_SEEDS seeds at least)."""
+    if not d.decides or not math.isfinite(adjusted_p) or adjusted_p >= 0.05:
+        return "undecided"
+    return "shown" if d.value > -MARGIN else "refuted"
+
+
+def _p(p: float) -> str:
+    return "—" if not math.isfinite(p) else f"{p:.2g}"
