@@ -135,3 +135,20 @@ def test_every_console_script_installs_the_handler_then_reaches_a_main(monkeypat
         seen.clear()
         assert getattr(commands, fn)() == 0
         assert seen[0] == "handler" and callable(importlib.import_module(seen[1]).main), (target, seen)
+
+
+def test_tests_mirror_the_package_and_share_helpers_only_through_one_module():
+    """Every test file sits in a folder named after a part of the package (or project/, for the
+    whole), and imports no other test module: what tests share lives in tests/helpers.py,
+    tests/synthetic.py and tests/conftest.py."""
+    parts = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / "__init__.py").exists()} | {"project"}
+    tests = sorted((ROOT / "tests").rglob("test_*.py"))
+    assert tests and {t.parent.name for t in tests} <= parts, sorted({t.parent.name for t in tests} - parts)
+    shared = {"tests.helpers", "tests.synthetic", "tests.conftest"}
+    for path in tests:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("tests"):
+                assert node.module in shared, f"{path.relative_to(ROOT)} imports {node.module}"
+            if isinstance(node, ast.Import):
+                bad = [a.name for a in node.names if a.name.startswith("tests") and a.name not in shared]
+                assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
