@@ -13,7 +13,8 @@ and the reports keep it apart from the run it controls:
   independent  the shared run's robots and budget, one policy per robot (agent "independent"):
                what no sharing at all gives each robot
 
-and one robust method, planned the same way so it pairs seed by seed with the run it tries to mend:
+and one robust method, planned the same way so it pairs seed by seed with the run it tries to mend,
+with its ablation:
 
   oversampled-history
                the clean robots as in the shared run, and the perturbed robots' error simulated on
@@ -23,6 +24,7 @@ and one robust method, planned the same way so it pairs seed by seed with the ru
                clean one. In simulation the number of robots carrying a modelled error is a choice:
                this gives the minority the experience a fleet of its own would get, without taking
                any from the clean robots
+  oversampled  the same without the history observation: what the extra robots alone do
 
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
@@ -42,6 +44,7 @@ CONTROLS: dict[str, str] = {
     "independent": "the shared run's robots and budget, one policy per robot",
     "oversampled-history": "the method: the perturbed robots' error on as many robots as the fleet, "
     "the clean ones kept, the same env steps per robot, the history observation",
+    "oversampled": "oversampled-history without the history observation (its ablation)",
 }
 
 
@@ -60,8 +63,8 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         raise ControlError(f"{config.scenario} has no perturbed robots to train alone")
     if team == config.robots:  # the run is its own alone control already
         raise ControlError(f"{config.scenario} perturbs all {config.robots} robots: it is its own '{control}'")
-    if control == "oversampled-history":
-        return _oversampled(config, team)
+    if control in ("oversampled", "oversampled-history"):
+        return _oversampled(config, team, history=control == "oversampled-history")
     alone = dataclasses.replace(config, robots=team)
     if control == "alone-total":
         return alone
@@ -73,15 +76,15 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
     )
 
 
-def _oversampled(config: TrainConfig, team: int) -> TrainConfig:
+def _oversampled(config: TrainConfig, team: int, history: bool) -> TrainConfig:
     """`config` with its one perturbed term carried by `config.robots` robots beside its clean ones."""
     term = re.fullmatch(rf"({'|'.join(pert.KINDS)}){team}", config.scenario)
     if term is None:  # several kinds, or a -large/-multi scenario: no one term to replicate
-        raise ControlError(f"oversampled-history needs a one-kind scenario such as OF5, got {config.scenario}")
+        raise ControlError(f"oversampling needs a one-kind scenario such as OF5, got {config.scenario}")
     robots = config.robots - team + config.robots
     scale = robots / config.robots  # the same env steps per robot, so the same updates and evaluations
     return dataclasses.replace(
-        config.with_fields(observation="history"),
+        config.with_fields(observation="history") if history else config,
         scenario=f"{term.group(1)}{config.robots}",
         robots=robots,
         total_steps=round(config.total_steps * scale),

@@ -30,6 +30,7 @@ CONTRASTS = (
     ("shared", "alone-total"),
     ("alone-total", "alone"),
     ("shared", "independent"),
+    ("oversampled-history", "oversampled"),  # what the history observation adds to the extra robots
 )
 
 

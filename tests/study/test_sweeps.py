@@ -349,6 +349,11 @@ def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_th
     assert method.total_steps == 4_400_000 and method.seed == 2
     assert not any("IF5+OF5" in n and "oversampled" in n for n in by)  # two kinds: nothing to replicate
     assert sweep.RUN_DIR.match("OF5-m0.005-oversampled-history-s2")["control"] == "oversampled-history"
+    ablation = sweep.plan(base, [("OF5", 0.005)], [2], Path("o"), sweep.parse_controls("oversampled"))[-1]
+    assert ablation.name == "OF5-m0.005-oversampled-s2"
+    assert sweep.RUN_DIR.match(ablation.name)["control"] == "oversampled"
+    assert ablation.config.get("observation") == "paper"
+    assert ablation.config.with_fields(observation="history") == method
 
 
 def test_the_report_pools_a_control_apart_from_the_run_it_controls():
