@@ -10,8 +10,11 @@ what it sends. It reads the
 simulator, not the observation, so sensing errors (IF/IV), encoder errors (EF/EV) and a
 displaced base (BF) do not mislead it; what it cannot undo is what the arm cannot do: a command
 error larger than `max_step` leaves no action that stops the fingertip, and a random one still
-jitters it. Command delays (DO) it does not compensate. What it reaches is what success is
-possible at all for that robot, the ceiling any learner's success is judged against.
+jitters it. Command delays (DO) it does not compensate. Where it succeeds every time, the task is
+possible for that robot; below that, its success is one controller's, a lower bound of what is
+possible, not a ceiling: a learner can exceed it (under OV at 5 mm, a push of U[5, 10] mm per step
+against a 5 mm step, it drives straight at the block and succeeds 0.46, where learned policies do
+better).
 """
 
 from __future__ import annotations

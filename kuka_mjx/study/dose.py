@@ -185,7 +185,8 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         f"Base (clean, {base_est.n} seeds): {base_est.text('.3f')}. Cells: mean success over seeds "
         f"[{stats.MEAN.caption()}] (seeds). Breaking magnitude: where the group's mean success, interpolated "
         f"in log magnitude, first falls {BREAK_DROP} below base's, seed-paired; interval: {stats.CROSSING.caption()}. "
-        f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state): success over "
+        f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state; at 1.00 the "
+        f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "
         f"its episodes, every robot under the error; interval: {stats.RATE.caption()}.",
         "",
     ]
