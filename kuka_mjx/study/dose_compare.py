@@ -30,6 +30,8 @@ CONTRASTS = (
     ("shared", "alone-total"),
     ("alone-total", "alone"),
     ("shared", "independent"),
+    ("oversampled-history", "shared"),  # what the method gains for the minority
+    ("oversampled", "shared"),  # what the extra robots alone gain
     ("oversampled-history", "oversampled"),  # what the history observation adds to the extra robots
 )
 
@@ -67,7 +69,7 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
     out = [
-        "## Controls against the shared run",
+        "## Seed-paired tests: the controls and the method against the shared run and each other",
         "",
         f"The perturbed group's success, first arm minus second, seed-paired [{stats.PAIRED.caption()}]; "
         f"p against 0, and Holm's adjusted p over the {len(rows)} rows of this table.",
