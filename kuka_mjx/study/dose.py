@@ -39,7 +39,7 @@ from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_eval import evaluate
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, grid_runs, parse_run, read_rows
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, cell_name, grid_runs, parse_run, read_rows
 
 __all__ = [  # the grid's and the evaluation's names, used through this module by the tests
     "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "breaking", "cells", "crossing", "evaluate",
@@ -256,7 +256,7 @@ def _controls_table(every: Sequence[Cell], est: dict, limit: dict) -> list[str]:
         p, n = limit.get((kind, m), (math.nan, 0))
         lo, hi = stats.wilson(p, n) if n else (math.nan, math.nan)
         limit_text = f"{p:.2f} [{lo:.2f}, {hi:.2f}] ({n} ep.)" if n else ""
-        name = f"{kind}{count} at {m:g} {_unit(kind)}".rstrip()
+        name = cell_name(kind, count, m)
         for g in GROUPS:
             controls = [cell(kind, count, m, k, g) for k in have]
             every_text = cell(kind, pert.DEFAULT_ROBOTS, m, None, g) if g == "perturbed" else ""

@@ -20,7 +20,7 @@ import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.study import stats
-from kuka_mjx.study.dose_grid import Cell
+from kuka_mjx.study.dose_grid import Cell, cell_name
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
 METHOD = "oversampled-history"  # study.controls: the robust method's run
@@ -42,10 +42,6 @@ def _arm(every: Sequence[Cell], kind: str, count: int, magnitude: float, control
     )
 
 
-def _cell(kind: str, count: int, magnitude: float) -> str:
-    return f"{kind}{count} at {magnitude:g} {pert.KIND_BY_NAME[kind].unit}".rstrip()
-
-
 def _paired(a: Cell, b: Cell, ga: str, gb: str, reps: int, null: float = 0.0) -> stats.Difference:
     """a's group `ga` minus b's group `gb` over the seeds both have."""
     seeds = sorted(set(a.seeds) & set(b.seeds))
@@ -64,7 +60,7 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
             b = _arm(every, kind, count, m, None if second == "shared" else second)
             if a is not None and b is not None:
                 d = _paired(a, b, "perturbed", "perturbed", reps)
-                rows.append((_cell(kind, count, m), f"{first} − {second}", d))
+                rows.append((cell_name(kind, count, m), f"{first} − {second}", d))
     if not rows:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
@@ -86,7 +82,7 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     """The robust method against its goal in every cell where it ran, Holm over the table."""
     rows = []
     for c in sorted((c for c in every if c.control == METHOD), key=lambda c: (c.kind, c.count, c.magnitude)):
-        cell = _cell(c.kind, c.count, c.magnitude)
+        cell = cell_name(c.kind, c.count, c.magnitude)
         shared = _arm(every, c.kind, c.count, c.magnitude, None)
         targets = [
             t
@@ -121,8 +117,9 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     ]
     by_cell: dict[str, list[str]] = {}
     for (cell, name, d), adj in zip(rows, adjusted):
-        by_cell.setdefault(cell, []).append(verdict(d, adj))
-        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} | {verdict(d, adj)} |")
+        v = verdict(d, adj)
+        by_cell.setdefault(cell, []).append(v)
+        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} | {v} |")
     out.append("")
     for cell, verdicts in by_cell.items():  # reached only if both of its rows are shown
         reached = len(verdicts) == 2 and all(v == "shown" for v in verdicts)

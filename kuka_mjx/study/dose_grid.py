@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, is_complete
 from kuka_mjx.study.plan import RUN_DIR
 
@@ -52,6 +53,11 @@ class Cell:
     seeds: tuple[int, ...]
     success: dict[str, np.ndarray]
     control: str | None = None  # study.controls: None is the shared policy itself
+
+
+def cell_name(kind: str, count: int, magnitude: float) -> str:
+    """How the report's tables name a cell: 'OF5 at 0.005 m'."""
+    return f"{kind}{count} at {magnitude:g} {pert.KIND_BY_NAME[kind].unit}".rstrip()
 
 
 def grid_runs(results: Path) -> list[Path]:
