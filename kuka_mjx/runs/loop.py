@@ -16,6 +16,7 @@ batch of one; sweeps/ passes many seeds and scenarios) and writes each run's dir
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -83,11 +84,14 @@ def train_runs(
     run_dirs: Sequence[Path],
     resume: bool = False,
     log: Callable[[str], None] = print,
+    lock: bool = True,
 ) -> list[dict[str, float]]:
     """Train runs sharing one static config as one vmapped program; returns final metrics.
 
     Each run's perturbations and seed are data on the leading run axis. With `resume`,
     every run continues from its newest checkpoint (they must all be at the same step).
+    `lock=False`: another process holds the directories' locks for this one (a sweep, for the
+    worker processes it trains its groups in).
     Ctrl-C or SIGTERM writes a checkpoint of every run before raising KeyboardInterrupt. Non-finite
     parameters or statistics raise `Diverged` (a RunError) before that state is written anywhere.
     """
@@ -96,7 +100,7 @@ def train_runs(
     for c in configs:
         c.check()
     # Held to the end: a second process on one of these directories stops with a RunError naming this one.
-    with lock_runs([Path(d) for d in run_dirs]), STOP:
+    with lock_runs([Path(d) for d in run_dirs]) if lock else contextlib.nullcontext(), STOP:
         STOP.log = log
         return _train_locked(list(configs), [Path(d) for d in run_dirs], resume, log)
 

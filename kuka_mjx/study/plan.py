@@ -234,6 +234,19 @@ def split_complete(runs: Sequence[Run]) -> tuple[list[Run], list[Run]]:
     return done, todo
 
 
+@dataclasses.dataclass(frozen=True)
+class Group:
+    """Runs trained as one compiled program; `resume_updates`: the checkpoint (in updates) every
+    one of them continues from, or None for a fresh start."""
+
+    runs: list[Run]
+    resume_updates: int | None = None
+
+    @property
+    def env_steps_left(self) -> int:
+        return sum(r.env_steps - (self.resume_updates or 0) * r.config.steps_per_update for r in self.runs)
+
+
 def make_groups(runs: Sequence[Run], batch: int | None) -> list[list[Run]]:
     """Chunks of at most `batch` runs (None: all) of one static config each (one compiled program
     per chunk), in the order the runs come; runs of another static config start a new chunk."""

@@ -9,10 +9,14 @@ mix of scenarios. On a 2-core CPU one process keeps about 1.4 cores busy however
 it batches (BENCHMARKS.md: 17 runs batched train 1.09x as fast as one run), while two
 processes side by side train 1.54x as fast as one: that is the "processes" backend.
 
-Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run
-directory left by an interrupted sweep is cleared and that run restarts from scratch: runs
-batched together must start at the same step, and a restart costs at most one group.
-A complete run whose config differs from the one asked for is an error, never skipped.
+Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run left
+by an interrupted sweep (a Ctrl-C, a killed process, a session's end) continues from its newest
+checkpoint, written at every evaluation: runs resumed at the same step batch together, as
+runs batched together must be at one step. An incomplete run that cannot continue (no
+complete checkpoint yet, another config, metrics that do not match its checkpoint) is cleared
+and restarts from scratch; so is every incomplete run under the Ray backend, whose tasks train
+in scratch directories of their own. A complete run whose config differs from the one asked
+for is an error, never skipped.
 
 The plan (names, grid, controls, batching) is study/plan.py; where the groups train
 (local, processes, ray) study/backends.py.
@@ -32,7 +36,9 @@ from kuka_mjx import cli, stop
 from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs import options
-from kuka_mjx.runs.config import TrainConfig
+from kuka_mjx.runs.checkpoint import load_config, verified_step
+from kuka_mjx.runs.config import RunError, TrainConfig
+from kuka_mjx.runs.metrics import RunFiles
 from kuka_mjx.runs.rundir import (
     SWEEP_MARKER,
     foreign_files,
@@ -50,6 +56,7 @@ from kuka_mjx.study.plan import (
     MAX_SEEDS,
     REPORT_FILES,
     RUN_DIR,
+    Group,
     GroupFailed,
     Log,
     Run,
@@ -107,6 +114,37 @@ def check_clearable(run: Run) -> None:
         raise SweepError(f"{run.path} holds files the sweep did not write ({', '.join(extra)}); move them away")
 
 
+def resumable_updates(run: Run) -> int | None:
+    """The checkpoint (in updates) an incomplete run of this sweep continues from, or None if it
+    must restart: no verified checkpoint, another config than the one asked for, or CSVs that do
+    not hold exactly the evaluations up to the checkpoint (what train_runs' resume checks)."""
+    if not (run.path / "config.json").is_file():
+        return None
+    try:
+        if load_config(run.path) != run.config:
+            return None
+        updates = verified_step(run.path)
+        RunFiles(run.path, run.config).reconcile(updates * run.config.steps_per_update)
+    except RunError:
+        return None
+    return updates
+
+
+def plan_groups(todo: Sequence[Run], batch: int | None, resume: bool) -> list[Group]:
+    """The groups that train `todo`: runs that can resume first, batched by the step they resume
+    at, then the fresh starts. Without `resume` every run starts afresh."""
+    at: dict[int, list[Run]] = {}
+    fresh = []
+    for r in todo:
+        updates = resumable_updates(r) if resume else None
+        if updates is None:
+            fresh.append(r)
+        else:
+            at.setdefault(updates, []).append(r)
+    resumed = [Group(g, u) for u, same in sorted(at.items(), reverse=True) for g in make_groups(same, batch)]
+    return resumed + [Group(g) for g in make_groups(fresh, batch)]
+
+
 def _clear(run: Run, log: Log) -> None:
     """Remove what the sweep wrote in `run` (check_clearable first, under its lock) and mark it
     as the sweep's. The marker goes in first and stays: a failure at any later point (a full
@@ -144,13 +182,9 @@ def run_sweep(
         workers = workers or os.cpu_count() or 1
         if batch is None:  # one group per worker, not all runs in one
             batch = max(1, -(-len(todo) // workers))
-    groups = make_groups(todo, batch)
-    log(
-        f"sweep: {len(runs)} runs, {len(done)} already complete (skipped), {len(todo)} to train "
-        f"in {len(groups)} group(s) of <= {max((len(g) for g in groups), default=0)} runs ({backend})"
-    )
     t0 = time.perf_counter()
     if not todo:
+        log(f"sweep: {len(runs)} runs, {len(done)} already complete (skipped), 0 to train")
         log("nothing to train")
         return SweepResult([r.name for r in done], [], 0, 0.0)
     # Existing directories are locked first (a process training in one is named, and nothing
@@ -163,10 +197,22 @@ def run_sweep(
         with lock_runs([r.path for r in todo]):  # nothing else may train in them meanwhile
             for r in todo:
                 check_clearable(r)
-            for r in todo:
-                _clear(r, log)
-            train_groups(groups, len(runs), len(done), todo, backend, address, cpus_per_task, log, workers)
-    steps = sum(r.env_steps for r in todo)
+            groups = plan_groups(todo, batch, resume=backend != "ray")
+            n_resumed = sum(len(g.runs) for g in groups if g.resume_updates is not None)
+            log(
+                f"sweep: {len(runs)} runs, {len(done)} already complete (skipped), {len(todo)} to train "
+                f"in {len(groups)} group(s) of <= {max(len(g.runs) for g in groups)} runs ({backend})"
+                + (f"; {n_resumed} continue from their checkpoints" if n_resumed else "")
+            )
+            for g in groups:
+                if g.resume_updates is None:
+                    for r in g.runs:
+                        _clear(r, log)
+                else:
+                    steps = g.resume_updates * g.runs[0].config.steps_per_update
+                    log(f"resuming {', '.join(r.name for r in g.runs)} from {steps:,} env steps")
+            train_groups(groups, len(runs), len(done), backend, address, cpus_per_task, log, workers)
+    steps = sum(g.env_steps_left for g in groups)
     wall = time.perf_counter() - t0
     rate = steps / max(wall, 1e-9)
     log(f"sweep done: {len(todo)} run(s), {steps:,} env steps in {wall:,.0f}s ({rate:,.0f} env-steps/s)")

@@ -15,7 +15,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tarfile
 import time
 from pathlib import Path
 
@@ -596,14 +595,16 @@ class _InThreads(concurrent.futures.ThreadPoolExecutor):
 
 
 def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_reruns(tmp_path, monkeypatch):
-    """As root: the results on a 2 MB tmpfs filled up to 100 kB free, so that unpacking the
-    worker's run directory runs out of space. It used to delete the run's marker (and lock)
-    first: the rerun then refused the directory. Where mounting is not allowed, the unpack's
-    writes raise ENOSPC instead."""
+    """As root: the results on a 2 MB tmpfs filled up to 100 kB free, so that the worker, which
+    trains in the run's directory, runs out of space. (When the worker trained in a scratch
+    directory, unpacking it deleted the run's marker and lock first: the rerun then refused the
+    directory.) Where mounting is not allowed, exporting the policy raises ENOSPC instead."""
+    from kuka_mjx.runs import loop
+
     monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InThreads)
     argv = [*_sweep_args(tmp_path / "disk" / "results"), "--backend", "processes", "--workers", "1"]
     run = tmp_path / "disk" / "results" / "IF2-s0"
-    real_extract = tarfile.TarFile.extract
+    real_export = loop.export_policy
     with small_disk(tmp_path / "disk", "2m") as mounted:
         filler = tmp_path / "disk" / "filler"
         if mounted:
@@ -611,22 +612,21 @@ def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_rer
             filler.write_bytes(bytes(free.f_bavail * free.f_frsize - 100 * 1024))
         else:
 
-            def full(self, member, path="", **kwargs):
-                if str(member.name).endswith("metrics.csv"):
-                    raise OSError(errno.ENOSPC, "No space left on device")
-                return real_extract(self, member, path, **kwargs)
+            def full(run_dir, *args, **kwargs):
+                raise OSError(errno.ENOSPC, "No space left on device", str(run_dir / "policy" / "weights.npz"))
 
-            monkeypatch.setattr(tarfile.TarFile, "extract", full)
+            monkeypatch.setattr(loop, "export_policy", full)
         code, _, err = run_main(sweep.main, argv)
-        assert code == 2 and err.count("\n") == 1, err
+        assert code == 1 and err.count("\n") == 1 and "1 of 1 worker(s) failed" in err, err  # a failed group
         assert "No space left on device" in err and str(run) in err, err  # names the file it failed on
         assert (run / rundir.SWEEP_MARKER).is_file() and not run_io.is_complete(run)
         filler.unlink(missing_ok=True)
-        monkeypatch.setattr(tarfile.TarFile, "extract", real_extract)
+        monkeypatch.setattr(loop, "export_policy", real_export)
         code, out, err = run_main(sweep.main, argv)
         assert code == 0, err
-        assert "clearing incomplete run IF2-s0" in out and run_io.is_complete(run)
-        assert (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
+        # it goes on from its newest checkpoint, or starts again if the disk filled before the first
+        assert "resuming IF2-s0 from" in out or "clearing incomplete run IF2-s0" in out, out
+        assert run_io.is_complete(run) and (run / rundir.LOCK_NAME).is_file() and (run / rundir.SWEEP_MARKER).is_file()
 
 
 # -- 8 (issue 23): every entry point honours Ctrl-C and SIGTERM --------------------------------
@@ -705,6 +705,35 @@ def test_sigterm_to_a_processes_sweep_stops_its_workers(tmp_path):
     while any(_running(k) for k in workers) and time.time() < deadline:
         time.sleep(0.1)
     assert not any(_running(k) for k in workers), [_cmdline(k) for k in workers if _running(k)]
+
+
+ORPHAN = """
+import os, subprocess, sys
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1], str(os.getpid())], stdout=subprocess.PIPE, text=True)
+assert child.stdout.readline().strip() == "watching"
+print(child.pid, flush=True)
+os._exit(0)  # as a SIGKILL would: nothing stops the child
+"""
+WORKER = """
+import sys, time
+from kuka_mjx.study import backends
+backends._exit_with(int(sys.argv[1]))
+print("watching", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_worker_exits_when_its_sweep_is_killed(tmp_path):
+    """A worker trains in run directories whose locks its sweep holds: once the sweep is gone
+    (SIGKILL: it cannot stop its workers), the worker must not train on unlocked."""
+    parent = subprocess.run([sys.executable, "-c", ORPHAN, WORKER], cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)  # fmt: skip
+    assert parent.returncode == 0, parent.stderr
+    worker = int(parent.stdout.strip())
+    deadline = time.time() + 10
+    while _running(worker) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not _running(worker), _cmdline(worker)
 
 
 def _cmdline(pid: int) -> str:

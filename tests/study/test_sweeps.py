@@ -179,12 +179,57 @@ def test_rerun_skips_complete_runs(tiny_sweep):
     assert mtimes(out) == before
 
 
+def interrupt(run: Path, keep_checkpoints: int) -> None:
+    """Make a complete run look like one its sweep was killed in after its checkpoint at update
+    `keep_checkpoints` (0: before its first checkpoint)."""
+    for name in ("final.json", "curves.png"):
+        (run / name).unlink()
+    shutil.rmtree(run / "policy")
+    for step in (d for d in (run / "checkpoints").iterdir() if int(d.name) > keep_checkpoints):
+        shutil.rmtree(step)
+        (run / "checkpoint_digests" / f"{step.name}.json").unlink()
+
+
+def test_interrupted_run_continues_from_its_checkpoint(tiny_sweep, tmp_path):
+    """A sweep killed mid-run (a session's end) used to clear the run and start it again."""
+    src, _ = tiny_sweep
+    out = tmp_path / "results"
+    shutil.copytree(src, out)
+    victim = out / "OF2-s1"
+    interrupt(victim, keep_checkpoints=2)  # its metrics.csv has a row past the checkpoint: it is cut
+    code, stdout, stderr = cli([*SWEEP, "--out", str(out)])
+    assert code == 0, stderr
+    assert "3 already complete (skipped), 1 to train" in stdout and "1 continue from their checkpoints" in stdout
+    assert "resuming OF2-s1 from 9,600 env steps" in stdout and "clearing" not in stdout
+    assert run_io.is_complete(victim) and (victim / "policy" / "policy.json").is_file()
+    # the same program on the same machine: resuming is exact
+    assert (victim / "metrics.csv").read_bytes() == (src / "OF2-s1" / "metrics.csv").read_bytes()
+
+
+def test_only_a_run_that_can_continue_is_resumed(tiny_sweep, tmp_path):
+    src, _ = tiny_sweep
+    run = tmp_path / "OF2-s1"
+    shutil.copytree(src / "OF2-s1", run)
+    interrupt(run, keep_checkpoints=2)
+    planned = sweep.Run(tiny("OF2", 1), run)
+    assert sweep.resumable_updates(planned) == 2
+    assert sweep.resumable_updates(sweep.Run(dataclasses.replace(planned.config, magnitude=0.02), run)) is None
+    rows = (run / "metrics.csv").read_text().splitlines()
+    (run / "metrics.csv").write_text("\n".join(rows[:1] + rows[2:]) + "\n")  # the row at 4,800 env steps lost
+    assert sweep.resumable_updates(planned) is None
+    shutil.rmtree(run / "checkpoints")
+    assert sweep.resumable_updates(planned) is None
+    assert sweep.resumable_updates(sweep.Run(planned.config, tmp_path / "missing")) is None
+    groups = sweep.plan_groups([planned], batch=None, resume=True)
+    assert [(len(g.runs), g.resume_updates) for g in groups] == [(1, None)]
+
+
 def test_incomplete_run_is_cleared_and_restarted(tiny_sweep, tmp_path):
     src, _ = tiny_sweep
     out = tmp_path / "results"
     shutil.copytree(src, out)
     victim = out / "OF2-s1"
-    (victim / "final.json").unlink()  # as if the sweep had been interrupted
+    interrupt(victim, keep_checkpoints=0)  # as if the sweep had been interrupted before its first checkpoint
     (victim / "metrics.csv.tmp").write_text("from the interrupted process")
     before = mtimes(out)
     code, stdout, stderr = cli([*SWEEP, "--out", str(out)])
@@ -441,6 +486,12 @@ def test_processes_backend_trains_groups_in_worker_processes(one_by_one, tmp_pat
         assert (out / name / "metrics.csv").read_text() == (one_by_one / name / "metrics.csv").read_text()
     code, stdout, _ = cli([*argv, "--backend", "processes"])
     assert code == 0 and "nothing to train" in stdout
+    # a worker trains in the run's own directory, so a killed sweep leaves checkpoints to go on from
+    interrupt(out / "base-s1", keep_checkpoints=2)
+    code, stdout, stderr = cli([*argv, "--backend", "processes"])
+    assert code == 0, stderr
+    assert "resuming base-s1 from 9,600 env steps" in stdout and run_io.is_complete(out / "base-s1")
+    assert (out / "base-s1" / "metrics.csv").read_text() == (one_by_one / "base-s1" / "metrics.csv").read_text()
 
 
 # -- the report -----------------------------------------------------------------------------
