@@ -1,4 +1,5 @@
-"""`python -m sweeps.dose {evaluate,report} RESULTS_DIR`: a dose-response grid's evaluation and DOSE.md.
+"""`python -m sweeps.dose {evaluate,report} RESULTS_DIR`: a dose-response grid's evaluation and DOSE.md;
+`python -m sweeps.dose budgets SHORT LONG`: two budgets' verdicts on the same cells, compared.
 
 Usage: --help; code: kuka_mjx/study/dose.py.
 """

@@ -311,8 +311,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.dose", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("step", choices=("evaluate", "report"), help="evaluate the grid's runs, or write DOSE.md")
-    p.add_argument("results", type=Path, help="a grid sweep's results directory (sweeps.run --magnitudes-grid)")
+    p.add_argument(
+        "step",
+        choices=("evaluate", "report", "budgets"),
+        help="evaluate the grid's runs, write DOSE.md, or compare two budgets' verdicts (print them)",
+    )
+    p.add_argument(
+        "results",
+        type=Path,
+        nargs="+",
+        help="a grid sweep's results directory (sweeps.run --magnitudes-grid); budgets: SHORT LONG",
+    )
     p.add_argument("--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20,
                    help="evaluate: episodes per robot in each condition (default 20: 600 per group)")  # fmt: skip
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=1000,
@@ -320,18 +329,29 @@ def _main(argv: list[str] | None) -> int:
     p.add_argument("--reps", type=cli.bounded(100, 1_000_000), default=stats.REPS,
                    help=f"report: bootstrap resamples per interval (default {stats.REPS})")  # fmt: skip
     args = p.parse_args(argv)
-    if not args.results.is_dir():
-        p.error(f"{args.results} is not a directory")
+    wanted = 2 if args.step == "budgets" else 1
+    if len(args.results) != wanted:
+        p.error(
+            f"{args.step} takes {'two results directories, SHORT LONG' if wanted == 2 else 'one results directory'}"
+        )
+    for d in args.results:
+        if not d.is_dir():
+            p.error(f"{d} is not a directory")
+    results = args.results[0]
     try:
         if args.step == "evaluate":
             enable_compilation_cache()
-            evaluate(args.results, args.episodes, args.seed)
+            evaluate(results, args.episodes, args.seed)
+        elif args.step == "budgets":
+            from kuka_mjx.study import dose_budgets  # it reads this module's cells
+
+            print(dose_budgets.render(*args.results, reps=args.reps))
         else:
-            path = args.results / "DOSE.md"
-            write_atomic(path, render(args.results, args.reps) + "\n")
+            path = results / "DOSE.md"
+            write_atomic(path, render(results, args.reps) + "\n")
             print(f"wrote {path}")
     except RunError as e:
         p.error(str(e))
     except OSError as e:  # a full disk: the file named
-        p.error(f"cannot write {e.filename or args.results} ({e.strerror or e})")
+        p.error(f"cannot write {e.filename or results} ({e.strerror or e})")
     return 0

@@ -42,7 +42,7 @@ def _arm(every: Sequence[Cell], kind: str, count: int, magnitude: float, control
     )
 
 
-def _paired(a: Cell, b: Cell, ga: str, gb: str, reps: int, null: float = 0.0) -> stats.Difference:
+def paired(a: Cell, b: Cell, ga: str, gb: str, reps: int, null: float = 0.0) -> stats.Difference:
     """a's group `ga` minus b's group `gb` over the seeds both have."""
     seeds = sorted(set(a.seeds) & set(b.seeds))
     x = np.array([a.success[ga][a.seeds.index(k)] for k in seeds])
@@ -59,7 +59,7 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
             a = _arm(every, kind, count, m, None if first == "shared" else first)
             b = _arm(every, kind, count, m, None if second == "shared" else second)
             if a is not None and b is not None:
-                d = _paired(a, b, "perturbed", "perturbed", reps)
+                d = paired(a, b, "perturbed", "perturbed", reps)
                 rows.append((cell_name(kind, count, m), f"{first} − {second}", d))
     if not rows:
         return []
@@ -74,7 +74,7 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         "|---|---|---|---|---|",
     ]
     for (cell, name, d), adj in zip(rows, adjusted):
-        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} |")
+        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
     return out + [""]
 
 
@@ -95,10 +95,10 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         if targets:
             target = max(targets, key=lambda t: float(np.mean(t.success["perturbed"])))
             label = "alone" if target.control == "alone" else "all perturbed"
-            d = _paired(c, target, "perturbed", "perturbed", reps, -MARGIN)
+            d = paired(c, target, "perturbed", "perturbed", reps, -MARGIN)
             rows.append((cell, f"perturbed: method − {label} (the higher)", d))
         if shared is not None:
-            rows.append((cell, "clean: method − shared", _paired(c, shared, "clean", "clean", reps, -MARGIN)))
+            rows.append((cell, "clean: method − shared", paired(c, shared, "clean", "clean", reps, -MARGIN)))
     if not rows:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
@@ -119,7 +119,7 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     for (cell, name, d), adj in zip(rows, adjusted):
         v = verdict(d, adj)
         by_cell.setdefault(cell, []).append(v)
-        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {_p(d.p)} | {_p(adj)} | {v} |")
+        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} | {v} |")
     out.append("")
     for cell, verdicts in by_cell.items():  # reached only if both of its rows are shown
         reached = len(verdicts) == 2 and all(v == "shown" for v in verdicts)
@@ -136,5 +136,5 @@ def verdict(d: stats.Difference, adjusted_p: float) -> str:
     return "shown" if d.value > -MARGIN else "refuted"
 
 
-def _p(p: float) -> str:
+def p_text(p: float) -> str:
     return "—" if not math.isfinite(p) else f"{p:.2g}"

@@ -177,3 +177,41 @@ def test_the_controls_tests_adjust_their_whole_table_by_holm():
     assert [r[1] for r in rows] == ["shared − alone", "shared − alone-total", "alone-total − alone"]
     p, holm = np.array([float(r[3]) for r in rows]), np.array([float(r[4]) for r in rows])
     assert np.all(holm >= p) and rows[0][2].startswith("+0.38")  # 0.934 - 0.55, seed-paired
+
+
+def test_budgets_compare_each_cells_verdict_at_two_budgets(tmp_path, capsys):
+    """Planted: at the short budget OF5 is broken at both magnitudes; at the long one it recovers at
+    the first (the verdicts differ) and stays broken at the second (they agree)."""
+    rng = np.random.default_rng(3)
+
+    def grid(first: float, second: float) -> dict[str, tuple[float, float]]:
+        runs = {f"base-s{k}": (0.97 + rng.normal(0, 0.005), math.nan) for k in range(8)}
+        for m, p in ((0.001, first), (0.005, second)):
+            runs |= {f"OF5-m{m:g}-s{k}": (0.97 + rng.normal(0, 0.005), p + rng.normal(0, 0.005)) for k in range(8)}
+        return runs
+
+    _write(tmp_path / "2m", grid(0.70, 0.45))
+    _write(tmp_path / "4m", grid(0.97, 0.55))
+    from kuka_mjx.study import dose_budgets
+
+    text = dose_budgets.render(tmp_path / "2m", tmp_path / "4m", reps=500)
+    rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in text.splitlines() if "OF5 at" in line}
+    assert rows[("OF5 at 0.001 m", "perturbed")].count("| broken |") == 1
+    assert "| intact |" in rows[("OF5 at 0.001 m", "perturbed")] and rows[("OF5 at 0.001 m", "perturbed")].endswith(
+        "differ |"
+    )
+    assert (
+        rows[("OF5 at 0.005 m", "perturbed")].count("| broken |") == 2
+        and "agree |" in rows[("OF5 at 0.005 m", "perturbed")]
+    )
+    assert rows[("OF5 at 0.001 m", "clean")].count("| intact |") == 2  # the clean group never broke
+    assert "Verdicts, of 4 rows: 3 agree, 1 differ, 0 undecided" in text
+    assert "Holm over the 12 p-values" in text and dose.stats.PAIRED.caption() in text
+    # the breaking magnitude moves from before the grid's first magnitude to between its two
+    assert "| OF | 5 | perturbed | 0.001, 0.005 | <= 0.001 m" in text
+
+    assert dose.main(["budgets", str(tmp_path / "2m"), str(tmp_path / "4m"), "--reps", "200"]) == 0
+    assert "| OF5 at 0.005 m | perturbed |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        dose.main(["budgets", str(tmp_path / "2m")])
+    assert e.value.code == 2 and "two results directories" in capsys.readouterr().err
