@@ -11,8 +11,8 @@ For each shared-policy cell (kind, count, magnitude) and group that both sweeps 
   budgets differ in how long they train and in the learning-rate schedule that follows from it);
 - whether the verdicts *agree*: both decided and equal; *differ*: both decided and unequal.
 
-Every interval is stats.PAIRED; every p-value of the table (the verdict tests of both budgets and
-the changes) is adjusted together by Holm, and a verdict is drawn only from an adjusted p-value.
+Every interval is stats.PAIRED. Holm adjusts the verdict tests of both budgets together, and the
+changes apart (two questions, two families); a verdict is drawn only from an adjusted p-value.
 Below the table, each (kind, count, group)'s breaking magnitude at both budgets, over the
 magnitudes both hold (stats.CROSSING).
 """
@@ -47,27 +47,31 @@ def render(short: Path, long: Path, reps: int = stats.REPS) -> str:
             if not (np.isfinite(a.success[g]).any() and np.isfinite(b.success[g]).any()):
                 continue  # a group without robots (count 30's clean group)
             rows.append((a, g, _vs_base(a, g, base_s, reps), _vs_base(b, g, base_l, reps), paired(b, a, g, g, reps)))
-    adjusted = stats.holm([d.p for *_, s, lo, ch in rows for d in (s, lo, ch)]).reshape(-1, 3)
+    # Two families, two questions: is each cell broken at each budget; did training longer change it.
+    verdict_p = stats.holm([d.p for *_, s, lo, _ in rows for d in (s, lo)]).reshape(-1, 2)
+    change_p = stats.holm([ch.p for *_, ch in rows])
     out = [
         f"# Budgets: {short.name} against {long.name}",
         "",
         f"Each budget's verdict on a cell: the group's success minus its budget's base, seed-paired, against "
         f"−{BREAK_DROP}: *broken* below, *intact* above, *undecided* when neither holds; then the change "
         f"{long.name} − {short.name}, seed-paired. Intervals: {stats.PAIRED.caption()}. Holm over the "
-        f"{np.isfinite(adjusted).sum()} p-values of this table; a verdict needs an adjusted p < 0.05 and "
+        f"{np.isfinite(verdict_p).sum()} verdict tests of this table, and apart over its "
+        f"{np.isfinite(change_p).sum()} changes (p against 0); a verdict needs an adjusted p < 0.05 and "
         f"{stats.MIN_SEEDS} seeds.",
         "",
-        f"| cell | group | {short.name} − base | verdict | {long.name} − base | verdict | change | its Holm p | verdicts |",
+        f"| cell | group | {short.name} − base | verdict | {long.name} − base | verdict | change | its Holm p "
+        "| verdicts |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     tally = {"agree": 0, "differ": 0, "—": 0}
-    for (c, g, s, lo, ch), adj in zip(rows, adjusted):
+    for (c, g, s, lo, ch), adj, adj_change in zip(rows, verdict_p, change_p):
         vs, vl = verdict(s, adj[0]), verdict(lo, adj[1])
         match = "—" if "undecided" in (vs, vl) else "agree" if vs == vl else "differ"
         tally[match] += 1
         out.append(
             f"| {cell_name(c.kind, c.count, c.magnitude)} | {g} | {s.text('+.2f')} ({s.n}) | {vs} | "
-            f"{lo.text('+.2f')} ({lo.n}) | {vl} | {ch.text('+.2f')} ({ch.n}) | {p_text(adj[2])} | {match} |"
+            f"{lo.text('+.2f')} ({lo.n}) | {vl} | {ch.text('+.2f')} ({ch.n}) | {p_text(adj_change)} | {match} |"
         )
     out += [
         "",

@@ -206,7 +206,10 @@ def test_budgets_compare_each_cells_verdict_at_two_budgets(tmp_path, capsys):
     )
     assert rows[("OF5 at 0.001 m", "clean")].count("| intact |") == 2  # the clean group never broke
     assert "Verdicts, of 4 rows: 3 agree, 1 differ, 0 undecided" in text
-    assert "Holm over the 12 p-values" in text and dose.stats.PAIRED.caption() in text
+    assert (
+        "Holm over the 8 verdict tests of this table, and apart over its 4 changes" in text
+        and dose.stats.PAIRED.caption() in text
+    )
     # the breaking magnitude moves from before the grid's first magnitude to between its two
     assert "| OF | 5 | perturbed | 0.001, 0.005 | <= 0.001 m" in text
 
