@@ -222,6 +222,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
             png = _phase_map(results, kind, rows, est)
             caption = f"*{png.stem}: mean success per group and its interval; {stats.MEAN.caption()}.*"
             out += [f"![{png.stem}]({png.name})", "", caption, ""]
+    out += dose_compare.minority_tests(found, reps=reps)
     out += _controls_table(every, est, limit)
     out += dose_compare.controls_tests(every, reps) + dose_compare.method_tests(every, reps)
     return "\n".join(out)

@@ -78,6 +78,32 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     return out + [""]
 
 
+def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, reps: int = stats.REPS) -> list[str]:
+    """A minority against a whole team under the same error: each shared cell's perturbed group
+    minus the all-perturbed run's (count `robots`) at its kind and magnitude, Holm over the table."""
+    rows = []
+    for c in sorted(every, key=lambda c: (c.kind, c.magnitude, c.count)):
+        team = _arm(every, c.kind, robots, c.magnitude, None)
+        if c.control is None and c.count < robots and team is not None:
+            rows.append((cell_name(c.kind, c.count, c.magnitude), paired(c, team, "perturbed", "perturbed", reps)))
+    if not rows:
+        return []
+    adjusted = stats.holm([d.p for _, d in rows])
+    out = [
+        "## A minority against a whole team under the same error",
+        "",
+        f"The perturbed group's success in a shared run minus the all-perturbed run's ({robots} perturbed robots) "
+        f"at the same kind and magnitude, seed-paired [{stats.PAIRED.caption()}]; p against 0, and Holm's "
+        f"adjusted p over the {len(rows)} rows of this table.",
+        "",
+        "| cell | minority − all perturbed (seeds) | p | Holm p |",
+        "|---|---|---|---|",
+    ]
+    for (cell, d), adj in zip(rows, adjusted):
+        out.append(f"| {cell} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
+    return out + [""]
+
+
 def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     """The robust method against its goal in every cell where it ran, Holm over the table."""
     rows = []

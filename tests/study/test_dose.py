@@ -218,3 +218,16 @@ def test_budgets_compare_each_cells_verdict_at_two_budgets(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         dose.main(["budgets", str(tmp_path / "2m")])
     assert e.value.code == 2 and "two results directories" in capsys.readouterr().err
+
+
+def test_a_minority_is_tested_against_the_whole_team_under_its_error():
+    team = _cell(30, None, [0.95, 0.97, 0.96, 0.98, 0.94])
+    minority = _cell(5, None, [0.50, 0.55, 0.60, 0.52, 0.58])
+    majority = _cell(25, None, [0.94, 0.98, 0.95, 0.97, 0.95])
+    control = _cell(5, "alone", [0.5] * 5)  # not a grid cell: no row
+    lines = dose_compare.minority_tests([team, minority, majority, control], reps=2000)
+    rows = [[c.strip() for c in x.split("|")[1:-1]] for x in lines if x.startswith("| OF")]
+    assert [r[0] for r in rows] == ["OF5 at 0.005 m", "OF25 at 0.005 m"]
+    assert rows[0][1].startswith("-0.41") and rows[1][1].startswith("-0.00")  # 0.55 - 0.96 and 0.958 - 0.96
+    assert float(rows[0][3]) >= float(rows[0][2]) and float(rows[0][3]) < 0.05 and float(rows[1][3]) > 0.05
+    assert dose_compare.minority_tests([minority, control]) == []  # no all-perturbed run to test against
