@@ -24,6 +24,9 @@ from kuka_mjx.study.dose_grid import Cell, cell_name
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
 METHOD = "oversampled-history"  # study.controls: the robust method's run
+# The methods judged against the goal: the method, and its ablation without the history
+# observation, which is a method in its own right (and does at least as well in these data).
+METHODS = (METHOD, "oversampled")
 # (first, second): first - second, the perturbed group, for every controlled cell that has both
 CONTRASTS = (
     ("shared", "alone"),
@@ -105,10 +108,11 @@ def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, rep
 
 
 def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
-    """The robust method against its goal in every cell where it ran, Holm over the table."""
+    """Each of METHODS against the goal in every cell where it ran, Holm over the table."""
     rows = []
-    for c in sorted((c for c in every if c.control == METHOD), key=lambda c: (c.kind, c.count, c.magnitude)):
-        cell = cell_name(c.kind, c.count, c.magnitude)
+    ran = (c for c in every if c.control in METHODS)
+    for c in sorted(ran, key=lambda c: (c.kind, c.count, c.magnitude, METHODS.index(c.control))):
+        cell = f"{cell_name(c.kind, c.count, c.magnitude)}, {c.control}"
         shared = _arm(every, c.kind, c.count, c.magnitude, None)
         targets = [
             t
@@ -129,14 +133,14 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
     out = [
-        f"## The robust method ({METHOD}) against its goal",
+        f"## The robust methods ({', '.join(METHODS)}) against the goal",
         "",
         f"Goal: the perturbed group within {MARGIN} of the higher of *alone* and *all perturbed*, and the clean "
         f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
         f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
         f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
-        "The method's networks differ from the controls' in their first layer (the history observation), "
-        "so a seed pairs the rng, not every weight.",
+        f"{METHOD}'s networks differ from the controls' in their first layer (the history observation), "
+        "so there a seed pairs the rng, not every weight.",
         "",
         f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
         "|---|---|---|---|---|---|",

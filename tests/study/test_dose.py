@@ -160,12 +160,25 @@ def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_with
         return [r.rsplit("|", 2)[1].strip() for r in rows], lines[-2]
 
     near = [0.84, 0.86, 0.88, 0.85, 0.83]
-    assert verdicts(near, [1.0, 0.99, 1.0, 1.0, 1.0]) == (["shown", "shown"], "- OF5 at 0.005 m: goal reached.")
+    reached = "- OF5 at 0.005 m, oversampled-history: goal reached."
+    assert verdicts(near, [1.0, 0.99, 1.0, 1.0, 1.0]) == (["shown", "shown"], reached)
     far = [0.55, 0.50, 0.60, 0.52, 0.58]  # where the plain policy is: far below all perturbed
     got, summary = verdicts(far, [1.0, 0.99, 1.0, 1.0, 1.0])
     assert got == ["refuted", "shown"] and summary.endswith("goal missed.")
     noisy = [0.95, 0.55, 0.90, 0.60, 0.85]  # a mean within the margin, seeds too spread to tell
     assert verdicts(noisy, [1.0, 0.99, 1.0, 1.0, 1.0])[0][0] == "undecided"
+
+    # the ablation is judged too, its rows in the same Holm family
+    both = [
+        shared,
+        alone,
+        every_robot,
+        _cell(5, dose_compare.METHOD, near, [1.0] * 5),
+        _cell(5, "oversampled", far, [1.0] * 5),
+    ]
+    lines = dose_compare.method_tests(both, reps=2000)
+    assert "Holm over the 4 rows" in " ".join(lines)
+    assert [x for x in lines if x.startswith("- ")] == [reached, "- OF5 at 0.005 m, oversampled: goal missed."]
 
 
 def test_the_controls_tests_adjust_their_whole_table_by_holm():
