@@ -30,7 +30,7 @@ from kuka_mjx.runs.config import RunError
 from kuka_mjx.study import stats
 from kuka_mjx.study.dose import BREAK_DROP, breaking, cells
 from kuka_mjx.study.dose_compare import p_text, paired
-from kuka_mjx.study.dose_grid import GROUPS, Cell, cell_name
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, parse_run, read_rows
 
 
 def render(short: Path, long: Path, reps: int = stats.REPS) -> str:
@@ -51,7 +51,7 @@ def render(short: Path, long: Path, reps: int = stats.REPS) -> str:
     verdict_p = stats.holm([d.p for *_, s, lo, _ in rows for d in (s, lo)]).reshape(-1, 2)
     change_p = stats.holm([ch.p for *_, ch in rows])
     out = [
-        f"# Budgets: {short.name} against {long.name}",
+        f"# Budgets: {short.name} ({_budget(short)}) against {long.name} ({_budget(long)})",
         "",
         f"Each budget's verdict on a cell: the group's success minus its budget's base, seed-paired, against "
         f"−{BREAK_DROP}: *broken* below, *intact* above, *undecided* when neither holds; then the change "
@@ -80,6 +80,16 @@ def render(short: Path, long: Path, reps: int = stats.REPS) -> str:
         "",
     ]
     return "\n".join(out + _breaking_table(short, long, pairs, base_s, base_l, reps))
+
+
+def _budget(results: Path) -> str:
+    """The env steps the grid's shared runs trained for, as dose.json recorded them."""
+    steps = set()
+    for r in read_rows(results / DOSE_FILE):
+        g = parse_run(r["run"])
+        if g is not None and g.kind is not None and g.control is None and "env_steps" in r:
+            steps.add(int(r["env_steps"]))
+    return " / ".join(f"{s:,}" for s in sorted(steps)) + " env steps" if steps else "env steps not recorded"
 
 
 def verdict(d: stats.Difference, adjusted_p: float) -> str:

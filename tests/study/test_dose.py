@@ -208,6 +208,7 @@ def test_budgets_compare_each_cells_verdict_at_two_budgets(tmp_path, capsys):
     from kuka_mjx.study import dose_budgets
 
     text = dose_budgets.render(tmp_path / "2m", tmp_path / "4m", reps=500)
+    assert text.startswith("# Budgets: 2m (2,000,000 env steps) against 4m (2,000,000 env steps)")  # as recorded
     rows = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in text.splitlines() if "OF5 at" in line}
     assert rows[("OF5 at 0.001 m", "perturbed")].count("| broken |") == 1
     assert "| intact |" in rows[("OF5 at 0.001 m", "perturbed")] and rows[("OF5 at 0.001 m", "perturbed")].endswith(
