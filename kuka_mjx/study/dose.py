@@ -16,16 +16,16 @@ leaves runs named `<kind><count>-m<magnitude>-s<seed>` beside `base-s<seed>`. Tw
    magnitude) with its interval (stats.MEAN), its seed-paired difference from base (stats.PAIRED:
    seed k starts from the same networks in every run), and the *breaking magnitude*: where the
    group's mean success, interpolated log-linearly between grid magnitudes, first falls more than
-   `BREAK_DROP` below base's. Its interval (stats.CROSSING) resamples the seeds, the same resample
-   for every magnitude and for base, and reads the crossing again.
+   `BREAK_DROP` below base's (study/dose_breaking.py). Its interval (stats.CROSSING) resamples the
+   seeds, the same resample for every magnitude and for base, and reads the crossing again.
+
+`budgets SHORT LONG` compares two evaluated grids of different budgets cell by cell (study/dose_budgets.py).
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -34,122 +34,18 @@ import numpy as np
 from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.cache import enable_compilation_cache
-from kuka_mjx.runs.config import RunError, config_from_json
+from kuka_mjx.runs.config import RunError
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
-from kuka_mjx.study import dose_compare, stats
+from kuka_mjx.study import dose_budgets, dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
+from kuka_mjx.study.dose_breaking import BREAK_DROP, Breaking, breaking, crossing
 from kuka_mjx.study.dose_eval import evaluate
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, cell_name, grid_runs, parse_run, read_rows
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, cell_name, cells, grid_runs, limits, parse_run
 
 __all__ = [  # the grid's and the evaluation's names, used through this module by the tests
     "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "breaking", "cells", "crossing", "evaluate",
     "grid_runs", "limits", "main", "parse_run", "render",
 ]  # fmt: skip
-
-BREAK_DROP = 0.05  # a group is broken where its success falls this far below base's
-
-
-def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
-    """(base's clean success by seed, every grid cell) from RESULTS/dose.json."""
-    robots = {p.name: config_from_json(p).robots for p in grid_runs(results)}
-    base: dict[int, float] = {}
-    by_cell: dict[tuple[str, int, float, str | None], dict[int, dict[str, float]]] = {}
-    for r in read_rows(results / DOSE_FILE):
-        g = parse_run(r["run"])
-        if g is None:
-            continue
-        if g.kind is None:
-            if g.control is None:
-                base[g.seed] = float(r["clean"]["success"])
-            continue
-        clean = float(r["clean"]["success"])
-        if g.control is None and g.count >= robots.get(r["run"], pert.DEFAULT_ROBOTS):
-            clean = math.nan  # no clean robot in training (count 30): the clean condition says nothing of it
-        key = (g.kind, g.count, g.magnitude, g.control)
-        by_cell.setdefault(key, {})[g.seed] = {"clean": clean, "perturbed": float(r["perturbed"]["success"])}
-    out = []
-    for (kind, count, magnitude, control), by_seed in sorted(
-        by_cell.items(), key=lambda kv: (*kv[0][:3], kv[0][3] or "")
-    ):  # noqa: E501
-        seeds = tuple(sorted(by_seed))
-        success = {g: np.array([by_seed[k][g] for k in seeds]) for g in GROUPS}
-        out.append(Cell(kind, count, magnitude, seeds, success, control))
-    return base, out
-
-
-_LIMIT_ROW = re.compile(r"^limit-(?P<kind>[A-Z]{2})-m(?P<magnitude>[0-9.]+)$")
-
-
-def limits(results: Path) -> dict[tuple[str, float], tuple[float, int]]:
-    """The scripted limit's (success, episodes) by (kind, magnitude), from RESULTS/dose.json."""
-    out = {}
-    for r in read_rows(results / DOSE_FILE):
-        if (m := _LIMIT_ROW.match(r["run"])) is not None:
-            got = r["perturbed"]
-            out[(m["kind"], float(m["magnitude"]))] = (float(got["success"]), int(got["episodes"]))
-    return out
-
-
-@dataclasses.dataclass(frozen=True)
-class Breaking:
-    """Where a group's success first falls BREAK_DROP below base's, and its interval (stats.CROSSING).
-
-    -inf: already at the grid's first magnitude; +inf: nowhere on the grid (a bound may be either)."""
-
-    value: float
-    low: float
-    high: float
-    n: int  # seeds
-    grid: tuple[float, float]  # the grid's first and last magnitudes
-
-    def text(self, unit: str = "") -> str:
-        def f(x: float) -> str:
-            if math.isnan(x):
-                return "—"
-            if x == -math.inf:
-                return f"<= {self.grid[0]:.3g}"
-            if x == math.inf:
-                return f"> {self.grid[1]:.3g}"
-            return f"{x:.3g}"
-
-        unit = f" {unit}" if unit else ""
-        if math.isnan(self.value):
-            return "—"
-        return f"{f(self.value)}{unit} [{f(self.low)}, {f(self.high)}]"
-
-
-def crossing(magnitudes: np.ndarray, drop: np.ndarray) -> float:
-    """The first magnitude where `drop` (success minus base's, by magnitude) falls below -BREAK_DROP,
-    interpolated in log magnitude; -inf where the first already does, +inf where none does."""
-    below = np.nonzero(drop < -BREAK_DROP)[0]
-    if len(below) == 0:
-        return math.inf
-    i = int(below[0])
-    if i == 0:
-        return -math.inf
-    x0, x1 = math.log(magnitudes[i - 1]), math.log(magnitudes[i])
-    t = (drop[i - 1] + BREAK_DROP) / (drop[i - 1] - drop[i])
-    return float(math.exp(x0 + t * (x1 - x0)))
-
-
-def breaking(row: Sequence[Cell], group: str, base: dict[int, float], reps: int = stats.REPS) -> Breaking:
-    """The breaking magnitude of `group` over one (kind, count)'s cells, seed-paired with base."""
-    mags = np.array([c.magnitude for c in row])
-    grid = (float(mags[0]), float(mags[-1]))
-    seeds = sorted(set(base).intersection(*(set(c.seeds) for c in row)))
-    if len(seeds) < 2:  # too few seeds shared with base (or no base run at all)
-        return Breaking(math.nan, math.nan, math.nan, len(seeds), grid)
-    d = np.array([[c.success[group][c.seeds.index(k)] - base[k] for c in row] for k in seeds])
-    if not np.isfinite(d).all():  # a group without robots
-        return Breaking(math.nan, math.nan, math.nan, len(seeds), grid)
-    value = crossing(mags, d.mean(0))
-    rng = np.random.default_rng(0)
-    boot = np.array([crossing(mags, d[rng.integers(0, len(seeds), len(seeds))].mean(0)) for _ in range(reps)])
-    level = stats.expanded_level(len(seeds))
-    # inverted_cdf: a resample's crossing, never an interpolation between two (which +-inf would make nan)
-    low, high = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
-    return Breaking(value, float(low), float(high), len(seeds), grid)
-
 
 # -- the report ----------------------------------------------------------------------------------
 
@@ -344,8 +240,6 @@ def _main(argv: list[str] | None) -> int:
             enable_compilation_cache()
             evaluate(results, args.episodes, args.seed)
         elif args.step == "budgets":
-            from kuka_mjx.study import dose_budgets  # it reads this module's cells
-
             print(dose_budgets.render(*args.results, reps=args.reps))
         else:
             path = results / "DOSE.md"

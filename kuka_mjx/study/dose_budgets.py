@@ -28,9 +28,9 @@ import numpy as np
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError
 from kuka_mjx.study import stats
-from kuka_mjx.study.dose import BREAK_DROP, breaking, cells
+from kuka_mjx.study.dose_breaking import BREAK_DROP, breaking
 from kuka_mjx.study.dose_compare import p_text, paired
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, parse_run, read_rows
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, cells, parse_run, read_rows
 
 
 def render(short: Path, long: Path, reps: int = stats.REPS) -> str:

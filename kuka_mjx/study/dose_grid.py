@@ -1,17 +1,19 @@
 """A dose-response grid's runs: what their names say (GridRun), the cells they fill, and the
-evaluations file (dose.json) both `sweeps.dose` steps share."""
+evaluations file (dose.json) both `sweeps.dose` steps share, read back into cells and the
+scripted limit's rows."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import re
 from pathlib import Path
 
 import numpy as np
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.runs.config import RunError, is_complete
+from kuka_mjx.runs.config import RunError, config_from_json, is_complete
 from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
@@ -77,3 +79,44 @@ def read_rows(path: Path) -> list[dict]:
         return rows
     except (ValueError, TypeError, KeyError) as e:
         raise RunError(f"{path} is not a dose evaluation ({type(e).__name__}: {e}); move it away") from e
+
+
+def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
+    """(base's clean success by seed, every grid cell) from RESULTS/dose.json."""
+    robots = {p.name: config_from_json(p).robots for p in grid_runs(results)}
+    base: dict[int, float] = {}
+    by_cell: dict[tuple[str, int, float, str | None], dict[int, dict[str, float]]] = {}
+    for r in read_rows(results / DOSE_FILE):
+        g = parse_run(r["run"])
+        if g is None:
+            continue
+        if g.kind is None:
+            if g.control is None:
+                base[g.seed] = float(r["clean"]["success"])
+            continue
+        clean = float(r["clean"]["success"])
+        if g.control is None and g.count >= robots.get(r["run"], pert.DEFAULT_ROBOTS):
+            clean = math.nan  # no clean robot in training (count 30): the clean condition says nothing of it
+        key = (g.kind, g.count, g.magnitude, g.control)
+        by_cell.setdefault(key, {})[g.seed] = {"clean": clean, "perturbed": float(r["perturbed"]["success"])}
+    out = []
+    for (kind, count, magnitude, control), by_seed in sorted(
+        by_cell.items(), key=lambda kv: (*kv[0][:3], kv[0][3] or "")
+    ):  # noqa: E501
+        seeds = tuple(sorted(by_seed))
+        success = {g: np.array([by_seed[k][g] for k in seeds]) for g in GROUPS}
+        out.append(Cell(kind, count, magnitude, seeds, success, control))
+    return base, out
+
+
+_LIMIT_ROW = re.compile(r"^limit-(?P<kind>[A-Z]{2})-m(?P<magnitude>[0-9.]+)$")
+
+
+def limits(results: Path) -> dict[tuple[str, float], tuple[float, int]]:
+    """The scripted limit's (success, episodes) by (kind, magnitude), from RESULTS/dose.json."""
+    out = {}
+    for r in read_rows(results / DOSE_FILE):
+        if (m := _LIMIT_ROW.match(r["run"])) is not None:
+            got = r["perturbed"]
+            out[(m["kind"], float(m["magnitude"]))] = (float(got["success"]), int(got["episodes"]))
+    return out
