@@ -19,7 +19,6 @@ magnitudes both hold (stats.CROSSING).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +28,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError
 from kuka_mjx.study import stats
 from kuka_mjx.study.dose_breaking import BREAK_DROP, breaking
-from kuka_mjx.study.dose_compare import p_text, paired
+from kuka_mjx.study.dose_compare import decided, p_text, paired
 from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, cells, parse_run, read_rows
 
 
@@ -94,7 +93,7 @@ def _budget(results: Path) -> str:
 
 def verdict(d: stats.Difference, adjusted_p: float) -> str:
     """broken / intact / undecided for a cell's difference from base, tested against -BREAK_DROP."""
-    if not d.decides or not math.isfinite(adjusted_p) or adjusted_p >= 0.05:
+    if not decided(d, adjusted_p):
         return "undecided"
     return "broken" if d.value < -BREAK_DROP else "intact"
 

@@ -158,10 +158,14 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     return out + [""]
 
 
+def decided(d: stats.Difference, adjusted_p: float) -> bool:
+    """Whether a test decides: an adjusted p below 0.05 and stats.MIN_SEEDS seeds at least."""
+    return d.decides and math.isfinite(adjusted_p) and adjusted_p < 0.05
+
+
 def verdict(d: stats.Difference, adjusted_p: float) -> str:
-    """shown / refuted / undecided for "the difference is above -MARGIN", from its adjusted p (and
-    stats.MIN_SEEDS seeds at least)."""
-    if not d.decides or not math.isfinite(adjusted_p) or adjusted_p >= 0.05:
+    """shown / refuted / undecided for "the difference is above -MARGIN", from its adjusted p."""
+    if not decided(d, adjusted_p):
         return "undecided"
     return "shown" if d.value > -MARGIN else "refuted"
 

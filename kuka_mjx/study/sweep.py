@@ -118,9 +118,7 @@ def resumable_updates(run: Run) -> int | None:
     """The checkpoint (in updates) an incomplete run of this sweep continues from, or None if it
     must restart: no verified checkpoint, another config than the one asked for, or CSVs that do
     not hold exactly the evaluations up to the checkpoint (what train_runs' resume checks)."""
-    if not (run.path / "config.json").is_file():
-        return None
-    try:
+    try:  # load_config: a RunError without a config.json too
         if load_config(run.path) != run.config:
             return None
         updates = verified_step(run.path)
