@@ -1,7 +1,8 @@
 """A dose-response's breaking magnitude: where a group's mean success over seeds, interpolated in log
 magnitude between grid points, first falls BREAK_DROP below base's, seed-paired with base; its
 interval (stats.CROSSING) resamples the seeds, the same resample for every magnitude and for base,
-and reads the crossing again."""
+and reads the crossing again. A curve need not stay down: where the mean comes back within
+BREAK_DROP of base's at a larger grid magnitude, the breaking magnitude says so (`back`)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,9 @@ class Breaking:
     high: float
     n: int  # seeds
     grid: tuple[float, float]  # the grid's first and last magnitudes
+    # the first grid magnitude past the break where the mean is within BREAK_DROP of base's again (a
+    # point of the mean curve, no interval: the cells' own intervals show how sure it is); nan: none
+    back: float = math.nan
 
     def text(self, unit: str = "") -> str:
         def f(x: float) -> str:
@@ -42,7 +46,8 @@ class Breaking:
         unit = f" {unit}" if unit else ""
         if math.isnan(self.value):
             return "—"
-        return f"{f(self.value)}{unit} [{f(self.low)}, {f(self.high)}]"
+        back = "" if math.isnan(self.back) else f"; mean back above at {self.back:.3g}{unit}"
+        return f"{f(self.value)}{unit} [{f(self.low)}, {f(self.high)}]{back}"
 
 
 def crossing(magnitudes: np.ndarray, drop: np.ndarray) -> float:
@@ -57,6 +62,16 @@ def crossing(magnitudes: np.ndarray, drop: np.ndarray) -> float:
     x0, x1 = math.log(magnitudes[i - 1]), math.log(magnitudes[i])
     t = (drop[i - 1] + BREAK_DROP) / (drop[i - 1] - drop[i])
     return float(math.exp(x0 + t * (x1 - x0)))
+
+
+def back_above(magnitudes: np.ndarray, drop: np.ndarray) -> float:
+    """The first grid magnitude after the first crossing (`crossing`) where `drop` is back at or above
+    -BREAK_DROP; nan where the curve never breaks or stays broken."""
+    below = np.nonzero(drop < -BREAK_DROP)[0]
+    if len(below) == 0:
+        return math.nan
+    above = np.nonzero(drop[below[0] :] >= -BREAK_DROP)[0]
+    return float(magnitudes[below[0] + above[0]]) if len(above) else math.nan
 
 
 def breaking(row: Sequence[Cell], group: str, base: dict[int, float], reps: int = stats.REPS) -> Breaking:
@@ -75,4 +90,4 @@ def breaking(row: Sequence[Cell], group: str, base: dict[int, float], reps: int 
     level = stats.expanded_level(len(seeds))
     # inverted_cdf: a resample's crossing, never an interpolation between two (which +-inf would make nan)
     low, high = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
-    return Breaking(value, float(low), float(high), len(seeds), grid)
+    return Breaking(value, float(low), float(high), len(seeds), grid, back_above(mags, d.mean(0)))

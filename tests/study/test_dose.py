@@ -3,6 +3,7 @@ its interval, the tables and phase maps; a real grid's evaluation is in tests/st
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -11,7 +12,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose, dose_compare
+from kuka_mjx.study import dose, dose_breaking, dose_compare
 
 MAGS = (0.001, 0.002, 0.004, 0.008)
 
@@ -22,6 +23,18 @@ def test_crossing_interpolates_in_log_magnitude():
     assert dose.crossing(mags, np.array([0.0, -0.03, -0.09])) == pytest.approx(2 * 2 ** (1 / 3))
     assert dose.crossing(mags, np.array([0.0, -0.01, -0.02])) == math.inf  # never broken on the grid
     assert dose.crossing(mags, np.array([-0.2, -0.3, -0.4])) == -math.inf  # broken at the first
+
+
+def test_a_curve_that_comes_back_says_where():
+    """A breaking magnitude is the first crossing; a mean curve back within 0.05 of base at a larger
+    grid magnitude is named with it, so that a dip is not read as a break for good."""
+    mags = np.array([1.0, 2.0, 4.0, 8.0])
+    assert dose_breaking.back_above(mags, np.array([0.0, -0.2, -0.01, -0.3])) == 4.0  # the first back
+    assert math.isnan(dose_breaking.back_above(mags, np.array([0.0, -0.2, -0.1, -0.3])))  # stays broken
+    assert math.isnan(dose_breaking.back_above(mags, np.array([0.0, -0.01, 0.0, -0.02])))  # never broken
+    dip = dose_breaking.Breaking(1.5, 1.2, 2.0, 5, (1.0, 8.0), back=4.0)
+    assert dip.text("m") == "1.5 m [1.2, 2]; mean back above at 4 m"
+    assert dataclasses.replace(dip, back=math.nan).text("m") == "1.5 m [1.2, 2]"
 
 
 def _write(root, success_by_run: dict[str, tuple[float, float]], robots: int = 30) -> None:
