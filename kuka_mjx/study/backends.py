@@ -7,7 +7,10 @@ run directories, so an interrupted group leaves the checkpoints it resumes from.
 may run on a machine without this filesystem, trains its group into a scratch directory of its own
 and sends the run directories back as archives: an interrupted task leaves nothing to resume.
 On a 2-core CPU one process keeps about 1.4 cores busy however many runs it batches, while two
-processes side by side train 1.54x as fast as one (BENCHMARKS.md).
+processes side by side train 1.54x as fast as one (BENCHMARKS.md). That holds for one run per
+process: with batches the dose grids measured the opposite (one process batching 10 runs ~45k
+env-steps/s, two of 5 runs each ~25k together; one after the other, not side by side, cause not
+measured), so time both before choosing.
 """
 
 from __future__ import annotations

@@ -7,7 +7,8 @@ Runs go through `train_runs` in groups of up to `batch`: seed, scenario and magn
 data on the leading run axis, so one compiled program trains a whole group, whatever its
 mix of scenarios. On a 2-core CPU one process keeps about 1.4 cores busy however many runs
 it batches (BENCHMARKS.md: 17 runs batched train 1.09x as fast as one run), while two
-processes side by side train 1.54x as fast as one: that is the "processes" backend.
+processes side by side train 1.54x as fast as one: that is the "processes" backend
+(one run per process; for batches see study/backends.py).
 
 Resuming: rerunning the same sweep skips complete runs (final.json). An incomplete run left
 by an interrupted sweep (a Ctrl-C, a killed process, a session's end) continues from its newest
