@@ -70,7 +70,8 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         raise RunError(f"{results / DOSE_FILE} holds no grid run (run `python -m sweeps.dose evaluate` first)")
     rows = _rows(found)
     limit = limits(results)
-    est = stats.estimates(
+    # each cell bootstrapped on its own, so that a cell's interval stays put as cells join the grid
+    est = stats.estimates_apart(
         {(c.kind, c.count, c.magnitude, c.control, g): c.success[g] for c in every for g in GROUPS}, reps
     )
     base_est = stats.estimates({"base": np.array([base[k] for k in sorted(base)])}, reps)["base"]["mean"]
@@ -79,7 +80,8 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         "",
         f"Each policy re-evaluated on clean robots and on robots all under its error ({DOSE_FILE}). "
         f"Base (clean, {base_est.n} seeds): {base_est.text('.3f')}. Cells: mean success over seeds "
-        f"[{stats.MEAN.caption()}] (seeds). Breaking magnitude: where the group's mean success, interpolated "
+        f"[{stats.MEAN.caption()}; each cell bootstrapped on its own] (seeds). "
+        "Breaking magnitude: where the group's mean success, interpolated "
         f"in log magnitude, first falls {BREAK_DROP} below base's, seed-paired; interval: {stats.CROSSING.caption()}. "
         f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state; at 1.00 the "
         f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "

@@ -176,6 +176,13 @@ def estimates(samples: Mapping[K, np.ndarray], reps: int = REPS, seed: int = 0) 
     return out
 
 
+def estimates_apart(samples: Mapping[K, np.ndarray], reps: int = REPS, seed: int = 0) -> dict[K, dict[str, Estimate]]:
+    """`estimates` with each sample bootstrapped on its own (one rliable call per key, slower): a key's
+    interval then depends on its own values only, not on which other keys a report estimates beside
+    it (rliable draws a call's columns from one stream, so adding a column moves the others)."""
+    return {k: estimates({k: x}, reps, seed)[k] for k, x in samples.items()}
+
+
 def curve_bands(
     curves: Mapping[K, np.ndarray], reps: int = REPS, seed: int = 0
 ) -> dict[K, tuple[np.ndarray, np.ndarray, np.ndarray]]:

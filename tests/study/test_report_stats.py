@@ -103,6 +103,19 @@ def test_wilson_interval_is_not_a_point_at_0_or_1():
     assert all(math.isnan(x) for x in stats.wilson(math.nan, 0))
 
 
+def test_an_interval_estimated_apart_stays_put_when_other_samples_join():
+    """One rliable call draws its columns from one stream, so a joining column moves the others'
+    intervals; estimated apart, a sample's interval depends on its own values only."""
+    rng = np.random.default_rng(3)
+    a, b, c = (rng.uniform(0.3, 1.0, 5) for _ in range(3))
+    alone = stats.estimates_apart({"a": a}, reps=300)["a"]["mean"]
+    joined = stats.estimates_apart({"b": b, "a": a, "c": c}, reps=300)
+    assert joined["a"]["mean"] == alone
+    assert stats.estimates({"b": b, "a": a, "c": c}, reps=300)["a"]["mean"] != alone  # in one call it moves
+    assert joined["b"]["mean"] == stats.estimates({"b": b}, reps=300)["b"]["mean"]
+    assert alone.low < a.mean() < alone.high
+
+
 def test_expanded_level():
     assert stats.expanded_level(10) == pytest.approx(0.9829, abs=1e-4)
     assert 0.95 < stats.expanded_level(1000) < 0.951
