@@ -84,10 +84,11 @@ def breaking(row: Sequence[Cell], group: str, base: dict[int, float], reps: int 
     d = np.array([[c.success[group][c.seeds.index(k)] - base[k] for c in row] for k in seeds])
     if not np.isfinite(d).all():  # a group without robots
         return Breaking(math.nan, math.nan, math.nan, len(seeds), grid)
-    value = crossing(mags, d.mean(0))
+    curve = d.mean(0)  # the mean drop from base, by magnitude
+    value = crossing(mags, curve)
     rng = np.random.default_rng(0)
     boot = np.array([crossing(mags, d[rng.integers(0, len(seeds), len(seeds))].mean(0)) for _ in range(reps)])
     level = stats.expanded_level(len(seeds))
     # inverted_cdf: a resample's crossing, never an interpolation between two (which +-inf would make nan)
     low, high = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2], method="inverted_cdf")
-    return Breaking(value, float(low), float(high), len(seeds), grid, back_above(mags, d.mean(0)))
+    return Breaking(value, float(low), float(high), len(seeds), grid, back_above(mags, curve))
