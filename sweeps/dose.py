@@ -1,5 +1,6 @@
 """`python -m sweeps.dose {evaluate,report} RESULTS_DIR`: a dose-response grid's evaluation and DOSE.md;
-`python -m sweeps.dose budgets SHORT LONG`: two budgets' verdicts on the same cells, compared.
+`python -m sweeps.dose budgets SHORT LONG`: two budgets' verdicts on the same cells, compared;
+`python -m sweeps.dose archive RESULTS DEST`: what the report reads, copied (e.g. into docs/).
 
 Usage: --help; code: kuka_mjx/study/dose.py.
 """

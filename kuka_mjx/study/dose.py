@@ -20,6 +20,8 @@ leaves runs named `<kind><count>-m<magnitude>-s<seed>` beside `base-s<seed>`. Tw
    seeds, the same resample for every magnitude and for base, and reads the crossing again.
 
 `budgets SHORT LONG` compares two evaluated grids of different budgets cell by cell (study/dose_budgets.py).
+`archive RESULTS DEST` copies what `report` and `budgets` read (dose.json, each run's config, metrics
+and final files, no checkpoint) to DEST, which they then read as they read RESULTS (study/dose_grid.py).
 """
 
 from __future__ import annotations
@@ -40,11 +42,22 @@ from kuka_mjx.study import dose_budgets, dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_breaking import BREAK_DROP, Breaking, breaking, crossing
 from kuka_mjx.study.dose_eval import evaluate
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, GridRun, cell_name, cells, grid_runs, limits, parse_run
+from kuka_mjx.study.dose_grid import (
+    DOSE_FILE,
+    GROUPS,
+    Cell,
+    GridRun,
+    archive,
+    cell_name,
+    cells,
+    grid_runs,
+    limits,
+    parse_run,
+)
 
 __all__ = [  # the grid's and the evaluation's names, used through this module by the tests
-    "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "breaking", "cells", "crossing", "evaluate",
-    "grid_runs", "limits", "main", "parse_run", "render",
+    "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "archive", "breaking", "cells", "crossing",
+    "evaluate", "grid_runs", "limits", "main", "parse_run", "render",
 ]  # fmt: skip
 
 # -- the report ----------------------------------------------------------------------------------
@@ -212,14 +225,16 @@ def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.dose", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
         "step",
-        choices=("evaluate", "report", "budgets"),
-        help="evaluate the grid's runs, write DOSE.md, or compare two budgets' verdicts (print them)",
+        choices=("evaluate", "report", "budgets", "archive"),
+        help="evaluate the grid's runs, write DOSE.md, compare two budgets' verdicts (print them), or copy"
+        " what the report reads to another directory",
     )
     p.add_argument(
         "results",
         type=Path,
         nargs="+",
-        help="a grid sweep's results directory (sweeps.run --magnitudes-grid); budgets: SHORT LONG",
+        help="a grid sweep's results directory (sweeps.run --magnitudes-grid) or an archive of one;"
+        " budgets: SHORT LONG; archive: RESULTS DEST",
     )
     p.add_argument("--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20,
                    help="evaluate: episodes per robot in each condition (default 20: 600 per group)")  # fmt: skip
@@ -228,12 +243,10 @@ def _main(argv: list[str] | None) -> int:
     p.add_argument("--reps", type=cli.bounded(100, 1_000_000), default=stats.REPS,
                    help=f"report: bootstrap resamples per interval (default {stats.REPS})")  # fmt: skip
     args = p.parse_args(argv)
-    wanted = 2 if args.step == "budgets" else 1
-    if len(args.results) != wanted:
-        p.error(
-            f"{args.step} takes {'two results directories, SHORT LONG' if wanted == 2 else 'one results directory'}"
-        )
-    for d in args.results:
+    takes = {"budgets": "two results directories, SHORT LONG", "archive": "two directories, RESULTS DEST"}
+    if len(args.results) != (2 if args.step in takes else 1):
+        p.error(f"{args.step} takes {takes.get(args.step, 'one results directory')}")
+    for d in args.results[:1] if args.step == "archive" else args.results:  # archive makes DEST
         if not d.is_dir():
             p.error(f"{d} is not a directory")
     results = args.results[0]
@@ -243,6 +256,9 @@ def _main(argv: list[str] | None) -> int:
             evaluate(results, args.episodes, args.seed)
         elif args.step == "budgets":
             print(dose_budgets.render(*args.results, reps=args.reps))
+        elif args.step == "archive":
+            dest = args.results[1]
+            print(f"archived {archive(results, dest)} run(s) and the evaluations to {dest}")
         else:
             path = results / "DOSE.md"
             write_atomic(path, render(results, args.reps) + "\n")

@@ -1,6 +1,7 @@
 """A dose-response grid's runs: what their names say (GridRun), the cells they fill, and the
 evaluations file (dose.json) both `sweeps.dose` steps share, read back into cells and the
-scripted limit's rows."""
+scripted limit's rows; and the archive (`sweeps.dose archive`), the part of a results directory
+that the report needs, small enough to keep in a repository."""
 
 from __future__ import annotations
 
@@ -8,15 +9,19 @@ import dataclasses
 import json
 import math
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, config_from_json, is_complete
+from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
+ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside dose.json
+ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
 GROUPS = ("clean", "perturbed")
 _KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
 
@@ -63,9 +68,41 @@ def cell_name(kind: str, count: int, magnitude: float) -> str:
 
 
 def grid_runs(results: Path) -> list[Path]:
-    """The complete grid and base runs under `results`, by name."""
-    named = [p for p in sorted(results.iterdir()) if parse_run(p.name) is not None]
+    """The complete grid and base runs under `results` (a sweep's --out), or under its `runs/` (an
+    archive: `archive`), by name."""
+    folders = [results] + ([results / ARCHIVE_RUNS] if (results / ARCHIVE_RUNS).is_dir() else [])
+    named = sorted((p for d in folders for p in d.iterdir() if parse_run(p.name) is not None), key=lambda p: p.name)
     return [p for p in named if p.is_dir() and is_complete(p)]
+
+
+def archive(results: Path, dest: Path) -> int:
+    """Copy what the report needs of `results` to `dest`: each complete grid run's small files
+    (ARCHIVED_RUN_FILES) to DEST/runs/<run>/, and dose.json, DOSE.md and the phase maps beside them.
+    `report` and `budgets` then read `dest` as they read `results`; `evaluate` cannot (no policy).
+    Refuses, changing nothing, when DEST/dose.json holds an evaluation that RESULTS/dose.json lacks
+    (the copy would drop it). Returns the number of runs copied."""
+    if dest.resolve() == results.resolve():
+        raise RunError(f"{dest} is the results directory itself; archive into another directory")
+    mine = read_rows(results / DOSE_FILE)
+    if not mine:
+        raise RunError(f"{results / DOSE_FILE} holds no evaluation (run `python -m sweeps.dose evaluate` first)")
+    lost = sorted({r["run"] for r in read_rows(dest / DOSE_FILE)} - {r["run"] for r in mine})
+    if lost:
+        raise RunError(
+            f"{dest / DOSE_FILE} holds {len(lost)} evaluation(s) that {results / DOSE_FILE} lacks ({lost[0]}, ...);"
+            " copy them into the results directory first"
+        )
+    runs = grid_runs(results)
+    dest.mkdir(parents=True, exist_ok=True)
+    for run in runs:
+        (dest / ARCHIVE_RUNS / run.name).mkdir(parents=True, exist_ok=True)
+        for name in ARCHIVED_RUN_FILES:
+            if (run / name).is_file():
+                write_atomic(dest / ARCHIVE_RUNS / run.name / name, (run / name).read_text())
+    for path in [results / DOSE_FILE, results / "DOSE.md", *sorted(results.glob("dose_*.png"))]:
+        if path.is_file():
+            replace_atomic(dest / path.name, lambda tmp, src=path: shutil.copyfile(src, tmp))
+    return len(runs)
 
 
 def read_rows(path: Path) -> list[dict]:

@@ -258,3 +258,32 @@ def test_a_minority_is_tested_against_the_whole_team_under_its_error():
     assert rows[0][1].startswith("-0.41") and rows[1][1].startswith("-0.00")  # 0.55 - 0.96 and 0.958 - 0.96
     assert float(rows[0][3]) >= float(rows[0][2]) and float(rows[0][3]) < 0.05 and float(rows[1][3]) > 0.05
     assert dose_compare.minority_tests([minority, control]) == []  # no all-perturbed run to test against
+
+
+def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_path, capsys):
+    """`archive` copies the report's inputs (no checkpoint): the report read from the archive is the
+    results' report; an archive holding an evaluation the results lack is refused, unchanged."""
+    results, kept = tmp_path / "dose-4m", tmp_path / "docs" / "4m"
+    _write(results, _grid(np.random.default_rng(4), seeds=4))
+    (results / "base-s0" / "checkpoint_0").mkdir()  # a checkpoint is left behind
+    (results / "DOSE.md").write_text("# the report\n")
+    assert dose.main(["archive", str(results), str(kept)]) == 0
+    assert "archived 20 run(s)" in capsys.readouterr().out
+    assert sorted(p.name for p in (kept / "runs" / "base-s0").iterdir()) == ["config.json", "final.json"]
+    assert (kept / "DOSE.md").read_text() == "# the report\n"
+    assert [p.name for p in dose.grid_runs(kept)] == [p.name for p in dose.grid_runs(results)]
+    mine, theirs = (dose.render(d, reps=200, figures=False).split("\n", 1)[1] for d in (results, kept))
+    assert mine == theirs  # everything below the title, which names the directory
+
+    rows = json.loads((kept / dose.DOSE_FILE).read_text())
+    rows.append(dict(rows[0], run="OF5-m0.016-s0"))  # evaluated in an earlier session, not in results
+    (kept / dose.DOSE_FILE).write_text(json.dumps(rows))
+    with pytest.raises(SystemExit) as e:
+        dose.main(["archive", str(results), str(kept)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "OF5-m0.016-s0" in err and err.count("\n") == 1, err
+    assert len(json.loads((kept / dose.DOSE_FILE).read_text())) == len(rows)  # unchanged
+    for argv in (["archive", str(results)], ["archive", str(results), str(results)]):
+        with pytest.raises(SystemExit) as e:
+            dose.main(argv)
+        assert e.value.code == 2 and capsys.readouterr().err.count("\n") == 1
