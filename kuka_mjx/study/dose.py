@@ -45,6 +45,7 @@ from kuka_mjx.study.dose_eval import evaluate
 from kuka_mjx.study.dose_grid import (
     DOSE_FILE,
     GROUPS,
+    REPORT_FILE,
     Cell,
     GridRun,
     archive,
@@ -260,7 +261,7 @@ def _main(argv: list[str] | None) -> int:
             dest = args.results[1]
             print(f"archived {archive(results, dest)} run(s) and the evaluations to {dest}")
         else:
-            path = results / "DOSE.md"
+            path = results / REPORT_FILE
             write_atomic(path, render(results, args.reps) + "\n")
             print(f"wrote {path}")
     except RunError as e:

@@ -16,10 +16,11 @@ import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, config_from_json, is_complete
-from kuka_mjx.runs.rundir import replace_atomic, write_atomic
+from kuka_mjx.runs.rundir import replace_atomic
 from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
+REPORT_FILE = "DOSE.md"  # `sweeps.dose report` writes it beside dose.json
 ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside dose.json
 ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
 GROUPS = ("clean", "perturbed")
@@ -93,15 +94,13 @@ def archive(results: Path, dest: Path) -> int:
             " copy them into the results directory first"
         )
     runs = grid_runs(results)
-    dest.mkdir(parents=True, exist_ok=True)
-    for run in runs:
-        (dest / ARCHIVE_RUNS / run.name).mkdir(parents=True, exist_ok=True)
-        for name in ARCHIVED_RUN_FILES:
-            if (run / name).is_file():
-                write_atomic(dest / ARCHIVE_RUNS / run.name / name, (run / name).read_text())
-    for path in [results / DOSE_FILE, results / "DOSE.md", *sorted(results.glob("dose_*.png"))]:
-        if path.is_file():
-            replace_atomic(dest / path.name, lambda tmp, src=path: shutil.copyfile(src, tmp))
+    copies = [(run / name, dest / ARCHIVE_RUNS / run.name / name) for run in runs for name in ARCHIVED_RUN_FILES]
+    copies += [(path, dest / path.name) for path in (results / DOSE_FILE, results / REPORT_FILE)]
+    copies += [(path, dest / path.name) for path in sorted(results.glob("dose_*.png"))]
+    for src, dst in copies:
+        if src.is_file():  # each file whole or not at all (a full disk leaves the old copy)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            replace_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
     return len(runs)
 
 
