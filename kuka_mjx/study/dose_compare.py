@@ -170,5 +170,12 @@ def verdict(d: stats.Difference, adjusted_p: float) -> str:
     return "shown" if d.value > -MARGIN else "refuted"
 
 
+# Below this a p-value is printed as a bound: a normal tail far out underflows to 0.0, and
+# "p 0" (or a Holm p of 0, m times it) would claim certainty no test gives.
+P_FLOOR = 1e-12
+
+
 def p_text(p: float) -> str:
-    return "—" if not math.isfinite(p) else f"{p:.2g}"
+    if not math.isfinite(p):
+        return "—"
+    return f"< {P_FLOOR:g}" if p < P_FLOOR else f"{p:.2g}"

@@ -260,6 +260,16 @@ def test_a_minority_is_tested_against_the_whole_team_under_its_error():
     assert dose_compare.minority_tests([minority, control]) == []  # no all-perturbed run to test against
 
 
+def test_a_p_value_too_small_for_floats_is_printed_as_a_bound_never_as_0():
+    team = _cell(30, None, [0.99, 1.00, 0.99, 1.00, 0.99])
+    minority = _cell(5, None, [0.00, 0.01, 0.00, 0.00, 0.01])  # BF5 at 100 mm: -0.99, seeds tight
+    lines = dose_compare.minority_tests([team, minority], reps=2000)
+    row = [c.strip() for c in next(x for x in lines if x.startswith("| OF5")).split("|")[1:-1]]
+    assert row[2] == row[3] == f"< {dose_compare.P_FLOOR:g}"
+    assert dose_compare.p_text(0.0) == "< 1e-12" and dose_compare.p_text(0.0123) == "0.012"
+    assert dose_compare.p_text(math.nan) == "—"
+
+
 def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_path, capsys):
     """`archive` copies the report's inputs (no checkpoint): the report read from the archive is the
     results' report; an archive holding an evaluation the results lack is refused, unchanged."""
