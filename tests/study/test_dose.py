@@ -194,6 +194,11 @@ def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_with
     assert [x for x in lines if x.startswith("- ")] == [reached, "- OF5 at 0.005 m, oversampled: goal missed."]
 
 
+def _p(text: str) -> float:
+    """A table's p: a number, or '< bound' where it is below what floats resolve."""
+    return float(text.removeprefix("< "))
+
+
 def test_the_controls_tests_adjust_their_whole_table_by_holm():
     shared = _cell(5, None, [0.9, 0.95, 0.92, 0.97, 0.93])
     alone = _cell(5, "alone", [0.5, 0.55, 0.6, 0.52, 0.58])
@@ -201,7 +206,7 @@ def test_the_controls_tests_adjust_their_whole_table_by_holm():
     lines = dose_compare.controls_tests([shared, alone, total], reps=2000)
     rows = [[c.strip() for c in x.split("|")[1:-1]] for x in lines if x.startswith("| OF5")]
     assert [r[1] for r in rows] == ["shared − alone", "shared − alone-total", "alone-total − alone"]
-    p, holm = np.array([float(r[3]) for r in rows]), np.array([float(r[4]) for r in rows])
+    p, holm = np.array([_p(r[3]) for r in rows]), np.array([_p(r[4]) for r in rows])
     assert np.all(holm >= p) and rows[0][2].startswith("+0.38")  # 0.934 - 0.55, seed-paired
 
 
@@ -256,7 +261,7 @@ def test_a_minority_is_tested_against_the_whole_team_under_its_error():
     rows = [[c.strip() for c in x.split("|")[1:-1]] for x in lines if x.startswith("| OF")]
     assert [r[0] for r in rows] == ["OF5 at 0.005 m", "OF25 at 0.005 m"]
     assert rows[0][1].startswith("-0.41") and rows[1][1].startswith("-0.00")  # 0.55 - 0.96 and 0.958 - 0.96
-    assert float(rows[0][3]) >= float(rows[0][2]) and float(rows[0][3]) < 0.05 and float(rows[1][3]) > 0.05
+    assert _p(rows[0][3]) >= _p(rows[0][2]) and _p(rows[0][3]) < 0.05 and _p(rows[1][3]) > 0.05
     assert dose_compare.minority_tests([minority, control]) == []  # no all-perturbed run to test against
 
 
