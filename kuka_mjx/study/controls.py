@@ -12,6 +12,11 @@ and the reports keep it apart from the run it controls:
                what the minority learns with every sample the shared run spent
   independent  the shared run's robots and budget, one policy per robot (agent "independent"):
                what no sharing at all gives each robot
+  clean-alone  the clean robots as a team of their own (base, robots = the run's clean count), each
+               robot getting as many env steps as in the shared run: what the clean group learns
+               without the perturbed robots. It depends on the count only, not on the kind or
+               the magnitude, so one run per seed (`base15-clean-alone-s0`) controls every cell
+               of that count
 
 and one robust method, planned the same way so it pairs seed by seed with the run it tries to mend,
 with its ablation:
@@ -42,6 +47,7 @@ CONTROLS: dict[str, str] = {
     "alone": "the perturbed robots alone, the shared run's env steps per robot",
     "alone-total": "the perturbed robots alone, the shared run's env steps in all",
     "independent": "the shared run's robots and budget, one policy per robot",
+    "clean-alone": "the clean robots alone, the shared run's env steps per robot",
     "oversampled-history": "the method: the perturbed robots' error on as many robots as the fleet, "
     "the clean ones kept, the same env steps per robot, the history observation",
     "oversampled": "oversampled-history without the history observation (its ablation)",
@@ -58,6 +64,8 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         return dataclasses.replace(config, agent="independent")
     if control not in CONTROLS:
         raise ControlError(f"unknown control {control!r}; expected one of {', '.join(CONTROLS)}")
+    if control == CLEAN_ALONE:
+        return _clean_alone(config)
     team = config.make_scenario().group_sizes["perturbed"]
     if team == 0:
         raise ControlError(f"{config.scenario} has no perturbed robots to train alone")
@@ -66,13 +74,39 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
     if control in ("oversampled", "oversampled-history"):
         return _oversampled(config, team, history=control == "oversampled-history")
     alone = dataclasses.replace(config, robots=team)
-    if control == "alone-total":
-        return alone
-    share = team / config.robots  # the same steps per robot: the budget and the evaluation spacing shrink alike
+    return alone if control == "alone-total" else _per_robot_budget(alone, config)
+
+
+CLEAN_ALONE = "clean-alone"
+
+
+def control_run_name(config: TrainConfig, control: str, shared_name: str) -> str:
+    """The directory name of `config`'s `control` run, `shared_name` being the shared run's: the
+    control's name before the seed, except clean-alone, named by its robots (`base15-clean-alone-s0`)
+    because it is the same run for every kind and magnitude of a count."""
+    if control == CLEAN_ALONE:
+        return f"base{control_config(config, control).robots}-{control}-s{config.seed}"
+    return f"{shared_name.removesuffix(f'-s{config.seed}')}-{control}-s{config.seed}"
+
+
+def _clean_alone(config: TrainConfig) -> TrainConfig:
+    sizes = config.make_scenario().group_sizes
+    if sizes["perturbed"] == 0:
+        raise ControlError(f"{config.scenario} has no perturbed robots: it is its own '{CLEAN_ALONE}'")
+    if sizes["clean"] == 0:
+        raise ControlError(f"{config.scenario} has no clean robots to train alone")
+    team = dataclasses.replace(config, scenario="base", magnitude=None, robots=sizes["clean"])
+    return _per_robot_budget(team, config)
+
+
+def _per_robot_budget(team: TrainConfig, shared: TrainConfig) -> TrainConfig:
+    """`team` (fewer robots than `shared`) at `shared`'s env steps per robot: the budget and the
+    evaluation spacing shrink alike, so the number of updates stays."""
+    share = team.robots / shared.robots
     return dataclasses.replace(
-        alone,
-        total_steps=max(1, round(config.total_steps * share)),
-        eval_every=max(1, round(config.eval_every * share)),
+        team,
+        total_steps=max(1, round(shared.total_steps * share)),
+        eval_every=max(1, round(shared.eval_every * share)),
     )
 
 

@@ -51,13 +51,15 @@ from kuka_mjx.study.dose_grid import (
     archive,
     cell_name,
     cells,
+    clean_alone,
     grid_runs,
     limits,
     parse_run,
 )
 
 __all__ = [  # the grid's and the evaluation's names, used through this module by the tests
-    "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "archive", "breaking", "cells", "crossing",
+    "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "archive", "breaking", "cells", "clean_alone",
+    "crossing",
     "evaluate", "grid_runs", "limits", "main", "parse_run", "render",
 ]  # fmt: skip
 
@@ -135,6 +137,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
             caption = f"*{png.stem}: mean success per group and its interval; {stats.MEAN.caption()}.*"
             out += [f"![{png.stem}]({png.name})", "", caption, ""]
     out += dose_compare.minority_tests(found, reps=reps)
+    out += dose_compare.clean_alone_tests(found, clean_alone(results), reps=reps)
     out += _controls_table(every, est, limit)
     out += dose_compare.controls_tests(every, reps) + dose_compare.method_tests(every, reps)
     return "\n".join(out)

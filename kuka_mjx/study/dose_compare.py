@@ -13,6 +13,7 @@ clean group no worse than the shared policy's, within the same margin. Both are 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -104,6 +105,48 @@ def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, rep
     ]
     for (cell, d), adj in zip(rows, adjusted):
         out.append(f"| {cell} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
+    return out + [""]
+
+
+def clean_alone_tests(
+    found: Sequence[Cell], alone: dict[int, dict[int, float]], robots: int = pert.DEFAULT_ROBOTS, reps: int = stats.REPS
+) -> list[str]:
+    """The clean group of each shared cell minus its clean-alone control (study.controls: the run's
+    clean robots trained as a team of their own, at the same env steps per robot), Holm over the
+    table. Below 0: the clean robots do worse beside the perturbed ones than alone, at the same
+    samples per robot; the difference is the perturbed robots' effect on them (interference), not
+    a share of the samples lost."""
+    rows = []
+    for c in sorted(found, key=lambda c: (c.kind, c.count, c.magnitude)):
+        by_seed = alone.get(robots - c.count, {})
+        seeds = tuple(k for k in c.seeds if k in by_seed)
+        if c.control is not None or c.count >= robots or not seeds:
+            continue
+        team = dataclasses.replace(c, seeds=seeds, success={"clean": np.array([by_seed[k] for k in seeds])})
+        d = paired(c, dataclasses.replace(team, control="clean-alone"), "clean", "clean", reps)
+        rows.append((cell_name(c.kind, c.count, c.magnitude), robots - c.count, d))
+    if not rows:
+        return []
+    adjusted = stats.holm([d.p for *_, d in rows])
+    out = [
+        "## The clean group against the clean robots alone",
+        "",
+        "The clean group's success in a shared run minus its *clean-alone* control's (the run's clean robots "
+        "trained without the perturbed ones, the same env steps per robot: one run per seed serves every cell "
+        f"of a count), seed-paired [{stats.PAIRED.caption()}]; p against 0, and Holm's adjusted p over the "
+        f"{len(rows)} rows of this table.",
+        "",
+    ]
+    for clean in sorted({clean for _, clean, _ in rows}):
+        level = stats.estimates({"alone": np.array(list(alone[clean].values()))}, reps)["alone"]["mean"]
+        out.append(f"- clean-alone, {clean} robots: {level.text('.2f')} ({level.n} seeds) [{stats.MEAN.caption()}]")
+    out += [
+        "",
+        "| cell | clean robots | shared − clean alone (seeds) | p | Holm p |",
+        "|---|---|---|---|---|",
+    ]
+    for (cell, clean, d), adj in zip(rows, adjusted):
+        out.append(f"| {cell} | {clean} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
     return out + [""]
 
 

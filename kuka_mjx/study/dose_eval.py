@@ -64,7 +64,8 @@ def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
     row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
            "control_episodes_per_robot": per_robot}  # fmt: skip
     for group in GROUPS:
-        row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
+        if matrix[0][group]["episodes"]:  # clean-alone has no perturbed robot
+            row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
     return row
 
 

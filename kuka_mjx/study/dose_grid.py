@@ -17,6 +17,7 @@ import numpy as np
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, config_from_json, is_complete
 from kuka_mjx.runs.rundir import replace_atomic
+from kuka_mjx.study.controls import CLEAN_ALONE
 from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
@@ -25,11 +26,13 @@ ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside do
 ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
 GROUPS = ("clean", "perturbed")
 _KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
+_CLEAN_TEAM = re.compile(r"^base(?P<robots>[0-9]+)$")  # study.controls' clean-alone: `base15-clean-alone-s0`
 
 
 @dataclasses.dataclass(frozen=True)
 class GridRun:
-    """What a grid sweep's run directory name says: base (kind None) or a grid cell, maybe a control."""
+    """What a grid sweep's run directory name says: base (kind None) or a grid cell, maybe a control.
+    A clean-alone run is base's kind with `count` its clean robots."""
 
     kind: str | None
     count: int
@@ -45,6 +48,9 @@ def parse_run(name: str) -> GridRun | None:
         return None
     if m["scenario"] == "base" and m["magnitude"] is None:
         return GridRun(None, 0, 0.0, m["control"], int(m["seed"]))
+    team = _CLEAN_TEAM.match(m["scenario"])
+    if team is not None and m["control"] == CLEAN_ALONE and m["magnitude"] is None:  # count: its clean robots
+        return GridRun(None, int(team["robots"]), 0.0, CLEAN_ALONE, int(m["seed"]))
     kc = _KIND_COUNT.match(m["scenario"])
     if kc is None or m["magnitude"] is None:
         return None
@@ -143,6 +149,16 @@ def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
         success = {g: np.array([by_seed[k][g] for k in seeds]) for g in GROUPS}
         out.append(Cell(kind, count, magnitude, seeds, success, control))
     return base, out
+
+
+def clean_alone(results: Path) -> dict[int, dict[int, float]]:
+    """The clean-alone runs' success (study.controls) by their clean robots, then seed, from RESULTS/dose.json."""
+    out: dict[int, dict[int, float]] = {}
+    for r in read_rows(results / DOSE_FILE):
+        g = parse_run(r["run"])
+        if g is not None and g.kind is None and g.control == CLEAN_ALONE:
+            out.setdefault(g.count, {})[g.seed] = float(r["clean"]["success"])
+    return out
 
 
 _LIMIT_ROW = re.compile(r"^limit-(?P<kind>[A-Z]{2})-m(?P<magnitude>[0-9.]+)$")

@@ -20,7 +20,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx import runs as run_io
 from kuka_mjx import validate
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study.controls import CONTROLS, ControlError, control_config
+from kuka_mjx.study.controls import CONTROLS, ControlError, control_config, control_run_name
 from kuka_mjx.study.results import scenario_key
 
 # `<scenario>[-m<magnitude>]-s<seed>`: '+' joins terms (IF5+EF5); -m names a grid run's magnitude
@@ -142,7 +142,9 @@ def plan(
                 config = control_config(r.config, control)
             except ControlError:
                 continue
-            runs.append(Run(config, out / run_name(r.config, control)))  # named after the run it controls
+            path = out / control_run_name(r.config, control, r.name)  # named after the run it controls
+            if all(q.path != path for q in runs):  # clean-alone: one run serves every cell of a count
+                runs.append(Run(config, path))
     return runs
 
 

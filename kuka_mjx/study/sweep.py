@@ -257,7 +257,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--controls",
         help="also train each run's controls, a comma list of: "
         + "; ".join(f"{k} ({v})" for k, v in CONTROLS.items())
-        + "; runs are named <scenario>[-m<magnitude>]-<control>-s<seed>",
+        + "; runs are named <scenario>[-m<magnitude>]-<control>-s<seed>, clean-alone base<robots>-clean-alone-s<seed>",
     )
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")

@@ -44,6 +44,7 @@ def _write(root, success_by_run: dict[str, tuple[float, float]], robots: int = 3
         run = root / name
         run.mkdir(parents=True)
         scenario = name.rsplit("-s", 1)[0].split("-m")[0]
+        scenario = "base" if scenario.endswith("-clean-alone") else scenario  # base15-clean-alone-s0
         config = TrainConfig(scenario=scenario, robots=robots)
         (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
         (run / "final.json").write_text("{}")
@@ -263,6 +264,29 @@ def test_a_minority_is_tested_against_the_whole_team_under_its_error():
     assert rows[0][1].startswith("-0.41") and rows[1][1].startswith("-0.00")  # 0.55 - 0.96 and 0.958 - 0.96
     assert _p(rows[0][3]) >= _p(rows[0][2]) and _p(rows[0][3]) < 0.05 and _p(rows[1][3]) > 0.05
     assert dose_compare.minority_tests([minority, control]) == []  # no all-perturbed run to test against
+
+
+def test_the_clean_group_is_tested_against_its_clean_robots_alone(tmp_path):
+    """`base15-clean-alone-s<k>` is read as the clean-alone control of every count-15 cell (its 15
+    clean robots), paired by seed with each cell's clean group, Holm over the table; it is no grid cell."""
+    seeds = range(5)
+    runs = {f"base-s{k}": (0.97, math.nan) for k in seeds}
+    runs |= {f"base15-clean-alone-s{k}": (0.96 + 0.005 * k, math.nan) for k in seeds}
+    runs |= {f"OF15-m{MAGS[0]:g}-s{k}": (0.96 + 0.005 * k + 0.004 * (-1) ** k, 0.9) for k in seeds}  # ~ alone
+    runs |= {f"OF15-m{MAGS[3]:g}-s{k}": (0.30 + 0.01 * k, 0.9) for k in seeds}  # clean far below alone
+    runs |= {f"OF5-m{MAGS[3]:g}-s{k}": (0.97, 0.5) for k in seeds}  # no base25-clean-alone: no row
+    _write(tmp_path, runs)
+    assert dose.parse_run("base15-clean-alone-s3") == dose.GridRun(None, 15, 0.0, "clean-alone", 3)
+    assert dose.clean_alone(tmp_path) == {15: {k: 0.96 + 0.005 * k for k in seeds}}
+    _, found = dose.cells(tmp_path)
+    assert all(c.kind == "OF" for c in found)  # the control is not a cell of its own
+    text = dose.render(tmp_path, reps=2000, figures=False)
+    table = text[text.index("## The clean group against the clean robots alone") :].split("\n## ")[0]
+    assert "- clean-alone, 15 robots: 0.97 [" in table
+    rows = [[c.strip() for c in x.split("|")[1:-1]] for x in table.splitlines() if x.startswith("| OF")]
+    assert [r[:2] for r in rows] == [[f"OF15 at {MAGS[0]:g} m", "15"], [f"OF15 at {MAGS[3]:g} m", "15"]]
+    assert rows[0][2][1:].startswith("0.00") and rows[1][2].startswith("-0.65")  # 0.32 - 0.97
+    assert _p(rows[1][4]) < 0.05 <= _p(rows[0][4]) and _p(rows[1][4]) >= _p(rows[1][3])
 
 
 def test_a_p_value_too_small_for_floats_is_printed_as_a_bound_never_as_0():

@@ -379,6 +379,25 @@ def test_controls_plan_their_own_runs_beside_the_shared_ones():
         sweep.parse_controls("alone,together")
 
 
+def test_clean_alone_is_one_run_per_seed_and_count_whatever_the_kind_or_magnitude():
+    """clean-alone: a run's clean robots as a clean team of their own at the same env steps per
+    robot (so the same updates); every cell of a count shares it, so it is planned once per seed."""
+    base = dataclasses.replace(tiny("base", 0), robots=30, total_steps=2_400_000, eval_every=480_000)
+    grid = [("OF15", 0.005), ("OF15", 0.001), ("BF15", 0.1), ("OF5", 0.005), ("OF30", 0.005), "base"]
+    runs = sweep.plan(base, grid, [0, 1], Path("o"), sweep.parse_controls("clean-alone"))
+    by = {r.name: r.config for r in runs}
+    planned = sorted(n for n in by if "clean-alone" in n)
+    assert planned == [f"base{n}-clean-alone-s{k}" for n in (15, 25) for k in (0, 1)]
+    team, shared = by["base15-clean-alone-s1"], by["BF15-m0.1-s1"]
+    assert (team.scenario, team.magnitude, team.robots, team.seed) == ("base", None, 15, 1)
+    assert team.make_scenario().group_sizes == {"all": 15, "clean": 15, "perturbed": 0}
+    assert (team.total_steps, team.eval_every) == (1_200_000, 240_000)
+    assert (team.num_updates, team.updates_per_eval) == (shared.num_updates, shared.updates_per_eval)
+    assert dataclasses.replace(team, robots=30, total_steps=2_400_000, eval_every=480_000) == by["base-s1"]
+    assert sweep.RUN_DIR.match("base15-clean-alone-s1")["control"] == "clean-alone"
+    assert len(runs) == len(by)  # no run planned twice
+
+
 def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_the_clean_robots():
     """OF5 of 30 -> 25 clean + 30 OF robots, the same env steps per robot (so the same updates and
     evaluations), the history observation; named after the run it mends; one-kind scenarios only."""
@@ -459,6 +478,13 @@ def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_r
     before = (out / dose.DOSE_FILE).read_text()
     dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)  # nothing left to evaluate: the file stays
     assert (out / dose.DOSE_FILE).read_text() == before
+    # a clean-alone control (study.controls) is evaluated on its own clean robots: no perturbed group
+    robots = run_io.config_from_json(tiny_sweep[0] / "base-s0").robots
+    shutil.copytree(tiny_sweep[0] / "base-s0", out / f"base{robots}-clean-alone-s0")
+    dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)
+    row = next(r for r in json.loads((out / dose.DOSE_FILE).read_text()) if r["run"] == f"base{robots}-clean-alone-s0")
+    assert "perturbed" not in row and row["clean"]["episodes"] >= 30  # as many episodes as a shared run's group
+    assert dose.clean_alone(out) == {robots: {0: row["clean"]["success"]}}
     assert "| 2 | perturbed |" in dose.render(out, reps=200, figures=False)
 
 
