@@ -63,9 +63,8 @@ def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
     (matrix,) = evaluate_matrix([run], per_robot, seed, [None])
     row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
            "control_episodes_per_robot": per_robot}  # fmt: skip
-    for group in GROUPS:
-        if matrix[0][group]["episodes"]:  # clean-alone has no perturbed robot
-            row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
+    for group in GROUPS:  # a group without robots too (alone's clean, clean-alone's perturbed): 0 episodes, nan
+        row[group] = {k: matrix[0][group][k] for k in ("episodes", "success", "score", "length")}
     return row
 
 

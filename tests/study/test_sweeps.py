@@ -483,7 +483,8 @@ def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_r
     shutil.copytree(tiny_sweep[0] / "base-s0", out / f"base{robots}-clean-alone-s0")
     dose.evaluate(out, episodes=1, log=lambda _: None, limit=False)
     row = next(r for r in json.loads((out / dose.DOSE_FILE).read_text()) if r["run"] == f"base{robots}-clean-alone-s0")
-    assert "perturbed" not in row and row["clean"]["episodes"] >= 30  # as many episodes as a shared run's group
+    assert row["perturbed"]["episodes"] == 0 and row["clean"]["episodes"] >= 30  # as many as a shared run's group
+    assert dose.cells(out)[1]  # every row, the clean-alone's and the grid's, reads back
     assert dose.clean_alone(out) == {robots: {0: row["clean"]["success"]}}
     assert "| 2 | perturbed |" in dose.render(out, reps=200, figures=False)
 
