@@ -81,11 +81,11 @@ CLEAN_ALONE = "clean-alone"
 
 
 def control_run_name(config: TrainConfig, control: str, shared_name: str) -> str:
-    """The directory name of `config`'s `control` run, `shared_name` being the shared run's: the
-    control's name before the seed, except clean-alone, named by its robots (`base15-clean-alone-s0`)
-    because it is the same run for every kind and magnitude of a count."""
+    """The directory name of the `control` run `config` (control_config's), `shared_name` being the
+    shared run's: the control's name before the seed, except clean-alone, named by its robots
+    (`base15-clean-alone-s0`) because it is the same run for every kind and magnitude of a count."""
     if control == CLEAN_ALONE:
-        return f"base{control_config(config, control).robots}-{control}-s{config.seed}"
+        return f"base{config.robots}-{control}-s{config.seed}"
     return f"{shared_name.removesuffix(f'-s{config.seed}')}-{control}-s{config.seed}"
 
 

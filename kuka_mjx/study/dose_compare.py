@@ -40,6 +40,15 @@ CONTRASTS = (
 )
 
 
+def _holm_rows(rows: Sequence[tuple[Sequence[str], stats.Difference]]) -> list[str]:
+    """A table's rows: each row's leading cells, then its difference, p and Holm's p over all the rows."""
+    adjusted = stats.holm([d.p for _, d in rows])
+    return [
+        f"| {' | '.join(cells)} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |"
+        for (cells, d), adj in zip(rows, adjusted)
+    ]
+
+
 def _arm(every: Sequence[Cell], kind: str, count: int, magnitude: float, control: str | None) -> Cell | None:
     return next(
         (c for c in every if (c.kind, c.count, c.magnitude, c.control) == (kind, count, magnitude, control)), None
@@ -64,11 +73,10 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
             b = _arm(every, kind, count, m, None if second == "shared" else second)
             if a is not None and b is not None:
                 d = paired(a, b, "perturbed", "perturbed", reps)
-                rows.append((cell_name(kind, count, m), f"{first} − {second}", d))
+                rows.append(((cell_name(kind, count, m), f"{first} − {second}"), d))
     if not rows:
         return []
-    adjusted = stats.holm([d.p for *_, d in rows])
-    out = [
+    return [
         "## Seed-paired tests: the controls and the method against the shared run and each other",
         "",
         f"The perturbed group's success, first arm minus second, seed-paired [{stats.PAIRED.caption()}]; "
@@ -76,10 +84,9 @@ def controls_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         "",
         "| cell | difference | value [interval] (seeds) | p | Holm p |",
         "|---|---|---|---|---|",
+        *_holm_rows(rows),
+        "",
     ]
-    for (cell, name, d), adj in zip(rows, adjusted):
-        out.append(f"| {cell} | {name} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
-    return out + [""]
 
 
 def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, reps: int = stats.REPS) -> list[str]:
@@ -89,11 +96,10 @@ def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, rep
     for c in sorted(every, key=lambda c: (c.kind, c.magnitude, c.count)):
         team = _arm(every, c.kind, robots, c.magnitude, None)
         if c.control is None and c.count < robots and team is not None:
-            rows.append((cell_name(c.kind, c.count, c.magnitude), paired(c, team, "perturbed", "perturbed", reps)))
+            rows.append(((cell_name(c.kind, c.count, c.magnitude),), paired(c, team, "perturbed", "perturbed", reps)))
     if not rows:
         return []
-    adjusted = stats.holm([d.p for _, d in rows])
-    out = [
+    return [
         "## A minority against a whole team under the same error",
         "",
         f"The perturbed group's success in a shared run minus the all-perturbed run's ({robots} perturbed robots) "
@@ -102,10 +108,9 @@ def minority_tests(every: Sequence[Cell], robots: int = pert.DEFAULT_ROBOTS, rep
         "",
         "| cell | minority − all perturbed (seeds) | p | Holm p |",
         "|---|---|---|---|",
+        *_holm_rows(rows),
+        "",
     ]
-    for (cell, d), adj in zip(rows, adjusted):
-        out.append(f"| {cell} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
-    return out + [""]
 
 
 def clean_alone_tests(
@@ -116,18 +121,19 @@ def clean_alone_tests(
     table. Below 0: the clean robots do worse beside the perturbed ones than alone, at the same
     samples per robot; the difference is the perturbed robots' effect on them (interference), not
     a share of the samples lost."""
-    rows = []
+    rows, teams = [], set()
     for c in sorted(found, key=lambda c: (c.kind, c.count, c.magnitude)):
-        by_seed = alone.get(robots - c.count, {})
+        clean = robots - c.count
+        by_seed = alone.get(clean, {})
         seeds = tuple(k for k in c.seeds if k in by_seed)
         if c.control is not None or c.count >= robots or not seeds:
             continue
-        team = dataclasses.replace(c, seeds=seeds, success={"clean": np.array([by_seed[k] for k in seeds])})
-        d = paired(c, dataclasses.replace(team, control="clean-alone"), "clean", "clean", reps)
-        rows.append((cell_name(c.kind, c.count, c.magnitude), robots - c.count, d))
+        success = {"clean": np.array([by_seed[k] for k in seeds])}
+        team = dataclasses.replace(c, seeds=seeds, success=success, control="clean-alone")
+        rows.append(((cell_name(c.kind, c.count, c.magnitude), str(clean)), paired(c, team, "clean", "clean", reps)))
+        teams.add(clean)
     if not rows:
         return []
-    adjusted = stats.holm([d.p for *_, d in rows])
     out = [
         "## The clean group against the clean robots alone",
         "",
@@ -137,17 +143,16 @@ def clean_alone_tests(
         f"{len(rows)} rows of this table.",
         "",
     ]
-    for clean in sorted({clean for _, clean, _ in rows}):
+    for clean in sorted(teams):
         level = stats.estimates({"alone": np.array(list(alone[clean].values()))}, reps)["alone"]["mean"]
         out.append(f"- clean-alone, {clean} robots: {level.text('.2f')} ({level.n} seeds) [{stats.MEAN.caption()}]")
-    out += [
+    return out + [
         "",
         "| cell | clean robots | shared − clean alone (seeds) | p | Holm p |",
         "|---|---|---|---|---|",
+        *_holm_rows(rows),
+        "",
     ]
-    for (cell, clean, d), adj in zip(rows, adjusted):
-        out.append(f"| {cell} | {clean} | {d.text('+.2f')} ({d.n}) | {p_text(d.p)} | {p_text(adj)} |")
-    return out + [""]
 
 
 def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:

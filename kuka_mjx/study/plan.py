@@ -112,11 +112,11 @@ class Run:
         return self.config.num_updates * self.config.steps_per_update
 
 
-def run_name(config: TrainConfig, control: str | None = None) -> str:
-    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude, with
-    `-<control>` before the seed for a control run (study.controls): the report's summary key (what
-    it pools seeds over) and the seed."""
-    return f"{scenario_key(config)}{f'-{control}' if control else ''}-s{config.seed}"
+def run_name(config: TrainConfig) -> str:
+    """`<scenario>-s<seed>`, or `<scenario>-m<magnitude>-s<seed>` for a run of a set magnitude: the
+    report's summary key (what it pools seeds over) and the seed. A control run's name adds its
+    control before the seed (study.controls.control_run_name)."""
+    return f"{scenario_key(config)}-s{config.seed}"
 
 
 def plan(
@@ -136,14 +136,16 @@ def plan(
             config = dataclasses.replace(base, scenario=name, magnitude=magnitude, seed=k)
             runs.append(Run(config, out / run_name(config)))
     shared = list(runs)
+    planned = {r.path for r in runs}
     for control in controls:
         for r in shared:
             try:
                 config = control_config(r.config, control)
             except ControlError:
                 continue
-            path = out / control_run_name(r.config, control, r.name)  # named after the run it controls
-            if all(q.path != path for q in runs):  # clean-alone: one run serves every cell of a count
+            path = out / control_run_name(config, control, r.name)  # named after the run it controls
+            if path not in planned:  # clean-alone: one run serves every cell of a count
+                planned.add(path)
                 runs.append(Run(config, path))
     return runs
 
