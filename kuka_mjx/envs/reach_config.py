@@ -20,8 +20,8 @@ ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 ArmModel = Literal["kinematic", "dynamic"]
 ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
-Observation = Literal["paper", "history", "oracle"]
-OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle")
+Observation = Literal["paper", "history", "oracle", "group"]
+OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle", "group")
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
 IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
 # The original's motors (PyBullet POSITION_CONTROL in kuka.py): maxVelocity 0.35 rad/s on every
@@ -32,6 +32,7 @@ JOINT_SPEEDS = {"original": ORIGINAL_MAX_JOINT_SPEED, "rated": IIWA14_MAX_JOINT_
 OBS_SIZE = 9  # the length of observe()'s vector: what the robot senses, and what sensing errors corrupt
 HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation adds (with the last action)
 ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
+GROUP_SIZE = 1  # the "group" observation's flag: 1 on a perturbed robot, 0 on a clean one
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +44,8 @@ class ReachConfig:
     # the sensed gripper displacement since the step before (issue 12): with them a robot can infer
     # an error in what it does (OF/OV) online, without privileged information. "oracle": the 9 and
     # the robot's true mean command and sensing errors, which no deployed robot knows: an upper bound.
+    # "group": the 9 and one flag, 1 if the robot carries an error of any kind (0 if clean): it
+    # tells a policy which group it acts for, not what the error is (privileged too).
     observation: Observation = "paper"
     max_episode_steps: int = 1200
     action_repeat: int = 1  # physics steps (240 Hz) per control step
@@ -83,7 +86,7 @@ class ReachConfig:
 
     @property
     def observation_size(self) -> int:
-        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE}
+        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE, "group": GROUP_SIZE}
         return OBS_SIZE + extra[self.observation]
 
 

@@ -3,8 +3,8 @@ the C-MuJoCo twin kuka_mjx.envs.mujoco_reach).
 
 `observe` gives the OBS_SIZE values the robot senses (the original's getExtendedObservation: what
 sensing errors corrupt); `observation_of` builds the observation of the config's kind from them:
-those values alone ("paper"), with the last action and the sensed displacement ("history"), or
-with the robot's true errors ("oracle").
+those values alone ("paper"), with the last action and the sensed displacement ("history"), with
+the robot's true errors ("oracle"), or with a flag saying whether it carries an error ("group").
 """
 
 from __future__ import annotations
@@ -37,11 +37,14 @@ def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) ->
 def observation_of(config: ReachConfig, sensed: Any, sent: Any, last_sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
     """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
     them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
-    the sensed values of the step before), or with the robot's true errors (`p`, "oracle")."""
+    the sensed values of the step before), with the robot's true errors (`p`, "oracle"), or with
+    its group (`p.perturbed`, "group")."""
     if config.observation == "history":
         return with_history(sensed, sent, last_sensed, xp)
     if config.observation == "oracle":
         return with_oracle(sensed, p, xp)
+    if config.observation == "group":
+        return xp.concatenate([sensed, xp.asarray(p.perturbed, sensed.dtype).reshape(1)])
     return sensed
 
 

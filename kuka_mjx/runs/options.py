@@ -67,7 +67,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         choices=OBSERVATIONS,
         help="paper: the original's 9 observations; history: + the last action sent and the sensed gripper "
         "displacement since the step before, so a robot can infer its own error; oracle: + its true mean "
-        "command and sensing errors (privileged: an upper bound) (default paper)",
+        "command and sensing errors (privileged: an upper bound); group: + 1 if the robot carries an error, "
+        "else 0 (privileged) (default paper)",
     )
     sets = "; ".join(f"{s.name}: {s.description}" for s in pert.MAGNITUDE_SETS.values())
     p.add_argument(

@@ -30,6 +30,11 @@ with its ablation:
                this gives the minority the experience a fleet of its own would get, without taking
                any from the clean robots
   oversampled  the same without the history observation: what the extra robots alone do
+  oversampled-group
+               the same with the "group" observation instead (a flag: 1 on a robot that carries
+               the error, 0 on a clean one): privileged, as the oracle is, so a diagnostic, not
+               a method a fleet could deploy: whether one policy told its group serves both
+               groups, i.e. whether telling the groups apart is what the others lack
 
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
@@ -51,7 +56,10 @@ CONTROLS: dict[str, str] = {
     "oversampled-history": "the method: the perturbed robots' error on as many robots as the fleet, "
     "the clean ones kept, the same env steps per robot, the history observation",
     "oversampled": "oversampled-history without the history observation (its ablation)",
+    "oversampled-group": "oversampled with a flag telling each robot its group (privileged: a diagnostic)",
 }
+# The oversampled controls and the observation each trains with.
+OVERSAMPLED = {"oversampled": None, "oversampled-history": "history", "oversampled-group": "group"}
 
 
 class ControlError(ValueError):
@@ -71,8 +79,8 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         raise ControlError(f"{config.scenario} has no perturbed robots to train alone")
     if team == config.robots:  # the run is its own alone control already
         raise ControlError(f"{config.scenario} perturbs all {config.robots} robots: it is its own '{control}'")
-    if control in ("oversampled", "oversampled-history"):
-        return _oversampled(config, team, history=control == "oversampled-history")
+    if control in OVERSAMPLED:
+        return _oversampled(config, team, OVERSAMPLED[control])
     alone = dataclasses.replace(config, robots=team)
     return alone if control == "alone-total" else _per_robot_budget(alone, config)
 
@@ -110,15 +118,16 @@ def _per_robot_budget(team: TrainConfig, shared: TrainConfig) -> TrainConfig:
     )
 
 
-def _oversampled(config: TrainConfig, team: int, history: bool) -> TrainConfig:
-    """`config` with its one perturbed term carried by `config.robots` robots beside its clean ones."""
+def _oversampled(config: TrainConfig, team: int, observation: str | None) -> TrainConfig:
+    """`config` with its one perturbed term carried by `config.robots` robots beside its clean ones,
+    observing `observation` (None: as `config` does)."""
     term = re.fullmatch(rf"({'|'.join(pert.KINDS)}){team}", config.scenario)
     if term is None:  # several kinds, or a -large/-multi scenario: no one term to replicate
         raise ControlError(f"oversampling needs a one-kind scenario such as OF5, got {config.scenario}")
     robots = config.robots - team + config.robots
     scale = robots / config.robots  # the same env steps per robot, so the same updates and evaluations
     return dataclasses.replace(
-        config.with_fields(observation="history") if history else config,
+        config if observation is None else config.with_fields(observation=observation),
         scenario=f"{term.group(1)}{config.robots}",
         robots=robots,
         total_steps=round(config.total_steps * scale),

@@ -25,9 +25,10 @@ from kuka_mjx.study.dose_grid import Cell, cell_name
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
 METHOD = "oversampled-history"  # study.controls: the robust method's run
-# The methods judged against the goal: the method, and its ablation without the history
-# observation, which is a method in its own right (and does at least as well in these data).
-METHODS = (METHOD, "oversampled")
+# The methods judged against the goal: the method, its ablation without the history observation,
+# which is a method in its own right (and does at least as well in these data), and the diagnostic
+# told each robot's group (privileged: what the goal would need if the groups were told apart).
+METHODS = (METHOD, "oversampled", "oversampled-group")
 # (first, second): first - second, the perturbed group, for every controlled cell that has both
 CONTRASTS = (
     ("shared", "alone"),
@@ -37,6 +38,7 @@ CONTRASTS = (
     ("oversampled-history", "shared"),  # what the method gains for the minority
     ("oversampled", "shared"),  # what the extra robots alone gain
     ("oversampled-history", "oversampled"),  # what the history observation adds to the extra robots
+    ("oversampled-group", "oversampled"),  # what telling each robot its group adds to them
 )
 
 
@@ -187,8 +189,8 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
         f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
         f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
-        f"{METHOD}'s networks differ from the controls' in their first layer (the history observation), "
-        "so there a seed pairs the rng, not every weight.",
+        f"{METHOD}'s and oversampled-group's networks differ from the controls' in their first layer (the "
+        "history observation, the group flag), so there a seed pairs the rng, not every weight.",
         "",
         f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
         "|---|---|---|---|---|---|",

@@ -263,3 +263,19 @@ def test_oracle_observation_is_the_true_error_in_both_simulators(scenario, robot
     expected = np.concatenate([p.act_offset, p.obs_offset])  # fixed kinds: the offsets themselves
     np.testing.assert_allclose(run["obs_mjx"][:, 9:], np.broadcast_to(expected, (STEPS, 12)), atol=1e-9)
     assert (np.abs(expected).max() > 0) == (robot == ROBOTS - 1)  # the perturbed robot's, a clean one's 0
+
+
+def test_group_observation_flags_the_perturbed_robots_in_both_simulators():
+    """The "group" observation is the 9 sensed values and 1 on a robot that carries an error, 0 on a
+    clean one, every step, the same in MJX and C MuJoCo (BF: an error the oracle does not carry)."""
+    from kuka_mjx.envs.reach import ReachConfig
+
+    env = ReachEnv(ReachConfig(observation="group"))
+    assert env.observation_size == 9 + 1
+    run = _twin_runs(env, None, jax.jit(env.step), "BF5", ROBOTS - 1)  # the scenario perturbs the last 5
+    _assert_twins_agree(run)
+    np.testing.assert_array_equal(run["obs_mjx"][:, 9], np.ones(STEPS))
+    p = jax.tree.map(lambda x: x[0], pert.scenario("BF5", ROBOTS).stacked(OBS_SIZE))
+    at_reset = _reset_at(env)(jax.random.PRNGKey(0), p).obs
+    clean = MujocoReach(env.config, "BF5", 0, robots=ROBOTS).reset(seed=1)
+    assert float(at_reset[9]) == clean[9] == 0.0
