@@ -57,6 +57,11 @@ def test_encoder_offset_moves_the_true_fingertip_by_the_jacobians_amount(env, en
     # The believed fingertip held still: the true one is off by the same amount all along.
     np.testing.assert_allclose(np.asarray(env.fingertip(states[-1])), np.asarray(env.fingertip(ef)), atol=1e-5)
     _reward_reads_the_true_fingertip(env, states)
+    # Whatever it is told, it keeps seeing what a clean robot sees (docs/dose: no observation of its
+    # own tells an EF robot from a clean one).
+    actions = np.random.default_rng(1).uniform(-1, 1, (10, env.action_size)).astype(np.float32)
+    for a, b in zip(_roll(env_step, clean, actions), _roll(env_step, ef, actions)):  # float32 rounding apart
+        np.testing.assert_allclose(np.asarray(b.obs), np.asarray(a.obs), atol=1e-6)
 
 
 def _reward_reads_the_true_fingertip(env, states) -> None:
