@@ -46,6 +46,7 @@ import dataclasses
 import re
 
 from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.reach_config import Observation
 from kuka_mjx.runs.config import TrainConfig
 
 CONTROLS: dict[str, str] = {
@@ -59,7 +60,11 @@ CONTROLS: dict[str, str] = {
     "oversampled-group": "oversampled with a flag telling each robot its group (privileged: a diagnostic)",
 }
 # The oversampled controls and the observation each trains with.
-OVERSAMPLED = {"oversampled": None, "oversampled-history": "history", "oversampled-group": "group"}
+OVERSAMPLED: dict[str, Observation | None] = {
+    "oversampled": None,
+    "oversampled-history": "history",
+    "oversampled-group": "group",
+}
 
 
 class ControlError(ValueError):
@@ -118,7 +123,7 @@ def _per_robot_budget(team: TrainConfig, shared: TrainConfig) -> TrainConfig:
     )
 
 
-def _oversampled(config: TrainConfig, team: int, observation: str | None) -> TrainConfig:
+def _oversampled(config: TrainConfig, team: int, observation: Observation | None) -> TrainConfig:
     """`config` with its one perturbed term carried by `config.robots` robots beside its clean ones,
     observing `observation` (None: as `config` does)."""
     term = re.fullmatch(rf"({'|'.join(pert.KINDS)}){team}", config.scenario)
