@@ -54,7 +54,7 @@ from kuka_mjx.envs.reach import (
     yaw_quat,
 )
 from kuka_mjx.envs.reach_config import OBS_SIZE, ReachConfig
-from kuka_mjx.envs.reach_observation import observation_of, observe
+from kuka_mjx.envs.reach_observation import calibration_reading, observation_of, observe
 
 
 def robot_perturbation(
@@ -121,6 +121,7 @@ class MujocoReach:
         self.obs_history = np.zeros((pert.MAX_DELAY + 1, OBS_SIZE))
         self.action_history = np.zeros((pert.MAX_DELAY + 1, self.config.action_size))
         self.last_sensed = np.zeros(OBS_SIZE)  # the "history" observation's previous sensed values
+        self.calibration = np.zeros(3)  # the "calibration" observation's reading of this episode
         self.reset()
 
     @property
@@ -180,6 +181,10 @@ class MujocoReach:
         self.target_yaw = 0.0
         self.steps = 0
         obs = self._observe()
+        if cfg.observation == "calibration":  # drawn only then, so the other observations' streams stay as they were
+            noise = cfg.calibration_noise * self.rng.standard_normal(3)
+            believed = believed_pose(self._believed_base(), self.encoder_error, np)["fingertip_pos"]
+            self.calibration = calibration_reading(self.fingertip, believed, noise)
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
         self.action_history = np.zeros_like(self.action_history)
         return self._augment(obs, np.zeros(self.action_size))
@@ -230,7 +235,7 @@ class MujocoReach:
         """The observation of the task's kind (reach_observation.observation_of), from the `sensed` values."""
         last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet
         self.last_sensed = sensed
-        return observation_of(self.config, sensed, sent, last, self.perturbation, np)
+        return observation_of(self.config, sensed, sent, last, self.perturbation, np, self.calibration)
 
     def _believed_base(self) -> dict[str, np.ndarray]:
         """The poses as the robot's kinematics place them: this model's true ones less the base offset."""

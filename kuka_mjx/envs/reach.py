@@ -61,7 +61,7 @@ from kuka_mjx.envs.reach_config import (
     ReachConfig,
     check_fields,
 )
-from kuka_mjx.envs.reach_observation import observation_of, observe
+from kuka_mjx.envs.reach_observation import calibration_reading, observation_of, observe
 
 __all__ = [  # the task's API, and what it re-exports of reach_config.py and arm.py for its importers
     "ACTION_MODES", "ARM_MODELS", "ASSET", "JOINT_SPEEDS", "MJCF", "OBS_SIZE", "OBSERVATIONS",
@@ -125,7 +125,8 @@ class ReachEnv(Env):
         a fresh reset); the rest, the perturbation and the rng, carry on across episodes."""
         fields = ("target", "target_yaw", "block_pos", "block_yaw", "steps")
         fields += ("encoder_error", "obs_history", "action_history")  # the error kinds' readings and latency
-        return fields + (("last_sensed",) if self.config.observation == "history" else ())
+        kept = {"history": ("last_sensed",), "calibration": ("calibration",)}  # an observation's own memory
+        return fields + kept.get(self.config.observation, ())
 
     def reset(self, rng: jax.Array) -> State:
         """A fresh episode of a clean robot: arm at home, block at a newly drawn pose."""
@@ -169,8 +170,14 @@ class ReachEnv(Env):
         }
         if self.config.observation == "history":
             info["last_sensed"] = obs
+        if self.config.observation == "calibration":  # fold_in: the other keys, and so their draws, stay as they were
+            noise = self.config.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 1), (3,))
+            tip = self._true_fingertip(data, info, in_use)
+            info["calibration"] = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
         # Nothing sent yet, nothing moved: the history's action and displacement start at zero.
-        obs = observation_of(self.config, obs, jnp.zeros(self.action_size), obs, perturbation, jnp)
+        obs = observation_of(
+            self.config, obs, jnp.zeros(self.action_size), obs, perturbation, jnp, info.get("calibration")
+        )
         metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -220,7 +227,7 @@ class ReachEnv(Env):
             in_use["delay"], lambda: delay_line(history, obs, p.obs_delay, steps, jnp), (obs, history)
         )
         sensed = obs
-        obs = observation_of(cfg, sensed, sent, info.get("last_sensed"), p, jnp)
+        obs = observation_of(cfg, sensed, sent, info.get("last_sensed"), p, jnp, info.get("calibration"))
         if cfg.observation == "history":
             info["last_sensed"] = sensed
         metrics = {"distance": distance, "success": success}

@@ -20,8 +20,8 @@ ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 ArmModel = Literal["kinematic", "dynamic"]
 ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
-Observation = Literal["paper", "history", "oracle", "group"]
-OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle", "group")
+Observation = Literal["paper", "history", "oracle", "group", "calibration"]
+OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle", "group", "calibration")
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
 IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
 # The original's motors (PyBullet POSITION_CONTROL in kuka.py): maxVelocity 0.35 rad/s on every
@@ -33,6 +33,7 @@ OBS_SIZE = 9  # the length of observe()'s vector: what the robot senses, and wha
 HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation adds (with the last action)
 ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
 GROUP_SIZE = 1  # the "group" observation's flag: 1 on a perturbed robot, 0 on a clean one
+CALIBRATION_SIZE = 3  # the "calibration" observation's reading: measured less believed fingertip, metres
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,7 +47,12 @@ class ReachConfig:
     # the robot's true mean command and sensing errors, which no deployed robot knows: an upper bound.
     # "group": the 9 and one flag, 1 if the robot carries an error of any kind (0 if clean): it
     # tells a policy which group it acts for, not what the error is (privileged too).
+    # "calibration": the 9 and a calibration check made once per episode at the start pose: where
+    # an external measurement (noise `calibration_noise`) places the fingertip, less where the
+    # robot's kinematics place it. It reads an encoder or base error (EF/EV/BF), and nothing of
+    # a command or sensing error; a fleet can make the check, so it is not privileged.
     observation: Observation = "paper"
+    calibration_noise: float = 0.002  # metres, sd per axis of the check's measurement (a camera's)
     max_episode_steps: int = 1200
     action_repeat: int = 1  # physics steps (240 Hz) per control step
     max_step: float = 0.005  # metres per step at |action| = 1 (the original's dv)
@@ -86,7 +92,8 @@ class ReachConfig:
 
     @property
     def observation_size(self) -> int:
-        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE, "group": GROUP_SIZE}
+        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE}
+        extra |= {"group": GROUP_SIZE, "calibration": CALIBRATION_SIZE}
         return OBS_SIZE + extra[self.observation]
 
 
@@ -96,3 +103,4 @@ def check_fields(fields: dict[str, Any]) -> None:
     validate.check_types(fields, validate.declared_types(ReachConfig))
     validate.whole("max_episode_steps", fields.get("max_episode_steps", 1), 1, validate.MAX_EPISODE_STEPS)
     validate.whole("action_repeat", fields.get("action_repeat", 1), 1, validate.MAX_ACTION_REPEAT)
+    validate.real("calibration_noise", fields.get("calibration_noise", 0.0), 0.0, 1.0)  # metres: a 1 m sd is no check

@@ -4,7 +4,8 @@ the C-MuJoCo twin kuka_mjx.envs.mujoco_reach).
 `observe` gives the OBS_SIZE values the robot senses (the original's getExtendedObservation: what
 sensing errors corrupt); `observation_of` builds the observation of the config's kind from them:
 those values alone ("paper"), with the last action and the sensed displacement ("history"), with
-the robot's true errors ("oracle"), or with a flag saying whether it carries an error ("group").
+the robot's true errors ("oracle"), with a flag saying whether it carries an error ("group"), or
+with a calibration check of its kinematics made at the episode's start ("calibration").
 """
 
 from __future__ import annotations
@@ -34,18 +35,40 @@ def observe(s: dict[str, Any], block_pos: Any, block_yaw: Any, xp: Any = jnp) ->
     return xp.stack([*s["gripper_pos"], yaw, pitch, roll, rel[0], rel[1], rel_yaw])
 
 
-def observation_of(config: ReachConfig, sensed: Any, sent: Any, last_sensed: Any, p: pert.Perturbation, xp: Any) -> Any:
+def observation_of(
+    config: ReachConfig,
+    sensed: Any,
+    sent: Any,
+    last_sensed: Any,
+    p: pert.Perturbation,
+    xp: Any,
+    calibration: Any = None,
+) -> Any:
     """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
     them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
-    the sensed values of the step before), with the robot's true errors (`p`, "oracle"), or with
-    its group (`p.perturbed`, "group")."""
+    the sensed values of the step before), with the robot's true errors (`p`, "oracle"), with its
+    group (`p.perturbed`, "group"), or with the episode's `calibration` reading ("calibration")."""
     if config.observation == "history":
         return with_history(sensed, sent, last_sensed, xp)
     if config.observation == "oracle":
         return with_oracle(sensed, p, xp)
     if config.observation == "group":
         return xp.concatenate([sensed, xp.asarray(p.perturbed, sensed.dtype).reshape(1)])
+    if config.observation == "calibration":
+        return xp.concatenate([sensed, xp.asarray(calibration, sensed.dtype)])
     return sensed
+
+
+def calibration_reading(true_tip: Any, believed_tip: Any, noise: Any) -> Any:
+    """The "calibration" observation's reading: where an external measurement places the fingertip
+    (its true position plus `noise`), less where the robot's kinematics place it.
+
+    Zero, to the measurement's noise, on a robot whose kinematics are right, however wrong what it
+    senses (IF) or does (OF) may be; the fingertip's offset at the start pose under EF/EV/BF. A
+    robot's own observations cannot carry this (under EF/BF they equal a clean robot's), which is
+    why it is measured from outside.
+    """
+    return true_tip - believed_tip + noise
 
 
 def with_history(sensed: Any, sent: Any, last_sensed: Any, xp: Any) -> Any:

@@ -68,7 +68,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         help="paper: the original's 9 observations; history: + the last action sent and the sensed gripper "
         "displacement since the step before, so a robot can infer its own error; oracle: + its true mean "
         "command and sensing errors (privileged: an upper bound); group: + 1 if the robot carries an error, "
-        "else 0 (privileged) (default paper)",
+        "else 0 (privileged); calibration: + a check made at the episode's start, the measured less the believed "
+        "fingertip (reads encoder and base errors) (default paper)",
     )
     sets = "; ".join(f"{s.name}: {s.description}" for s in pert.MAGNITUDE_SETS.values())
     p.add_argument(

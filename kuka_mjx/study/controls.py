@@ -35,6 +35,12 @@ with its ablation:
                the error, 0 on a clean one): privileged, as the oracle is, so a diagnostic, not
                a method a fleet could deploy: whether one policy told its group serves both
                groups, i.e. whether telling the groups apart is what the others lack
+  oversampled-calibration
+               the same with the "calibration" observation instead (a check made once per episode
+               at the start pose: where an external measurement places the fingertip, less where
+               the robot's kinematics place it, with a camera's noise): what a fleet could measure
+               in place of the flag under an encoder or base error (EF/BF), which a robot's own
+               observations cannot reveal
 
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
@@ -58,12 +64,14 @@ CONTROLS: dict[str, str] = {
     "the clean ones kept, the same env steps per robot, the history observation",
     "oversampled": "oversampled-history without the history observation (its ablation)",
     "oversampled-group": "oversampled with a flag telling each robot its group (privileged: a diagnostic)",
+    "oversampled-calibration": "oversampled with a calibration check of each robot's kinematics at its start pose",
 }
 # The oversampled controls and the observation each trains with.
 OVERSAMPLED: dict[str, Observation | None] = {
     "oversampled": None,
     "oversampled-history": "history",
     "oversampled-group": "group",
+    "oversampled-calibration": "calibration",
 }
 
 

@@ -27,8 +27,9 @@ MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean gro
 METHOD = "oversampled-history"  # study.controls: the robust method's run
 # The methods judged against the goal: the method, its ablation without the history observation,
 # which is a method in its own right (and does at least as well in these data), and the diagnostic
-# told each robot's group (privileged: what the goal would need if the groups were told apart).
-METHODS = (METHOD, "oversampled", "oversampled-group")
+# told each robot's group (privileged: what the goal would need if the groups were told apart), and
+# the calibration check a fleet could make in the flag's place.
+METHODS = (METHOD, "oversampled", "oversampled-group", "oversampled-calibration")
 # (first, second): first - second, the perturbed group, for every controlled cell that has both
 CONTRASTS = (
     ("shared", "alone"),
@@ -39,6 +40,7 @@ CONTRASTS = (
     ("oversampled", "shared"),  # what the extra robots alone gain
     ("oversampled-history", "oversampled"),  # what the history observation adds to the extra robots
     ("oversampled-group", "oversampled"),  # what telling each robot its group adds to them
+    ("oversampled-calibration", "oversampled"),  # what a calibration check adds to them
 )
 
 
@@ -189,8 +191,9 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
         f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
         f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
-        f"{METHOD}'s and oversampled-group's networks differ from the controls' in their first layer (the "
-        "history observation, the group flag), so there a seed pairs the rng, not every weight.",
+        f"{METHOD}'s, oversampled-group's and oversampled-calibration's networks differ from the controls' in "
+        "their first layer (the history observation, the group flag, the calibration reading), so there a seed "
+        "pairs the rng, not every weight.",
         "",
         f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
         "|---|---|---|---|---|---|",

@@ -279,3 +279,34 @@ def test_group_observation_flags_the_perturbed_robots_in_both_simulators():
     at_reset = _reset_at(env)(jax.random.PRNGKey(0), p).obs
     clean = MujocoReach(env.config, "BF5", 0, robots=ROBOTS).reset(seed=1)
     assert float(at_reset[9]) == clean[9] == 0.0
+
+
+def test_calibration_observation_reads_the_kinematic_error_in_both_simulators():
+    """The "calibration" observation is the 9 sensed values and, all episode long, where the
+    fingertip truly was at the start pose less where the robot's kinematics put it: the base offset
+    under BF, the encoders' displacement of the fingertip under EF, 0 on a clean robot, the same
+    in MJX and C MuJoCo; the check's noise is drawn afresh each episode with the configured sd."""
+    from kuka_mjx.envs.reach import ReachConfig
+
+    env = ReachEnv(ReachConfig(observation="calibration", calibration_noise=0.0))
+    assert env.observation_size == 9 + 3
+    step = jax.jit(env.step)
+    for scenario in ("BF5", "EF5"):
+        run = _twin_runs(env, None, step, scenario, ROBOTS - 1)  # the scenario perturbs the last 5
+        _assert_twins_agree(run)
+        reading = run["obs_mjx"][:, 9:]
+        np.testing.assert_array_equal(reading, np.broadcast_to(reading[0], reading.shape))  # made once
+        np.testing.assert_allclose(run["obs_mj"][:, 9:], reading, atol=1e-6)
+        p = jax.tree.map(lambda x: x[ROBOTS - 1], pert.scenario(scenario, ROBOTS).stacked(OBS_SIZE))
+        if scenario == "BF5":
+            np.testing.assert_allclose(reading[0], p.base_offset, atol=1e-7)
+        else:  # 5 mrad on every joint moves the fingertip by millimetres
+            assert 1e-3 < np.linalg.norm(reading[0]) < 5e-2
+    clean = jax.tree.map(lambda x: x[0], pert.scenario("BF5", ROBOTS).stacked(OBS_SIZE))
+    assert np.all(np.asarray(_reset_at(env)(jax.random.PRNGKey(0), clean).obs[9:]) == 0.0)
+
+    noisy = ReachEnv(ReachConfig(observation="calibration"))
+    readings = jax.jit(jax.vmap(noisy.reset_perturbed, (0, None)))(jax.random.split(jax.random.PRNGKey(1), 400), clean)
+    sd = np.asarray(readings.obs[:, 9:]).std(axis=0)
+    np.testing.assert_allclose(sd, noisy.config.calibration_noise, rtol=0.15)  # 400 draws: sd within ~7 %
+    assert "calibration" in noisy.episode_fields  # a new episode makes a new check

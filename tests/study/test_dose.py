@@ -182,7 +182,8 @@ def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_with
     noisy = [0.95, 0.55, 0.90, 0.60, 0.85]  # a mean within the margin, seeds too spread to tell
     assert verdicts(noisy, [1.0, 0.99, 1.0, 1.0, 1.0])[0][0] == "undecided"
 
-    # the ablation and the group-flag diagnostic are judged too, their rows in the same Holm family
+    # the ablation, the group-flag diagnostic and the calibration check are judged too, their rows in
+    # the same Holm family
     every = [
         shared,
         alone,
@@ -190,13 +191,15 @@ def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_with
         _cell(5, dose_compare.METHOD, near, [1.0] * 5),
         _cell(5, "oversampled", far, [1.0] * 5),
         _cell(5, "oversampled-group", near, [1.0] * 5),
+        _cell(5, "oversampled-calibration", far, [1.0] * 5),
     ]
     lines = dose_compare.method_tests(every, reps=2000)
-    assert "Holm over the 6 rows" in " ".join(lines)
+    assert "Holm over the 8 rows" in " ".join(lines)
     assert [x for x in lines if x.startswith("- ")] == [
         reached,
         "- OF5 at 0.005 m, oversampled: goal missed.",
         "- OF5 at 0.005 m, oversampled-group: goal reached.",
+        "- OF5 at 0.005 m, oversampled-calibration: goal missed.",
     ]
 
 

@@ -422,6 +422,9 @@ def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_th
     assert told.name == "OF5-m0.005-oversampled-group-s2"
     assert sweep.RUN_DIR.match(told.name)["control"] == "oversampled-group"
     assert ablation.config.with_fields(observation="group") == told.config  # the flag is the one change
+    checked = sweep.plan(base, [("OF5", 0.005)], [2], Path("o"), sweep.parse_controls("oversampled-calibration"))
+    assert checked[-1].name == "OF5-m0.005-oversampled-calibration-s2"
+    assert ablation.config.with_fields(observation="calibration") == checked[-1].config
 
 
 def test_the_report_pools_a_control_apart_from_the_run_it_controls():
