@@ -53,7 +53,7 @@ from kuka_mjx.envs.reach import (
     reward_fn,
     yaw_quat,
 )
-from kuka_mjx.envs.reach_config import OBS_SIZE, ReachConfig
+from kuka_mjx.envs.reach_config import CALIBRATION_SIZE, OBS_SIZE, ReachConfig
 from kuka_mjx.envs.reach_observation import calibration_reading, observation_of, observe
 
 
@@ -121,7 +121,7 @@ class MujocoReach:
         self.obs_history = np.zeros((pert.MAX_DELAY + 1, OBS_SIZE))
         self.action_history = np.zeros((pert.MAX_DELAY + 1, self.config.action_size))
         self.last_sensed = np.zeros(OBS_SIZE)  # the "history" observation's previous sensed values
-        self.calibration = np.zeros(3)  # the "calibration" observation's reading of this episode
+        self.calibration = np.zeros(CALIBRATION_SIZE)  # the "calibration" observation's reading of this episode
         self.reset()
 
     @property
@@ -182,7 +182,7 @@ class MujocoReach:
         self.steps = 0
         obs = self._observe()
         if cfg.observation == "calibration":  # drawn only then, so the other observations' streams stay as they were
-            noise = cfg.calibration_noise * self.rng.standard_normal(3)
+            noise = cfg.calibration_noise * self.rng.standard_normal(CALIBRATION_SIZE)
             believed = believed_pose(self._believed_base(), self.encoder_error, np)["fingertip_pos"]
             self.calibration = calibration_reading(self.fingertip, believed, noise)
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()

@@ -54,6 +54,7 @@ from kuka_mjx.envs.arm import believed_pose, ik_joint_step, position_control, ra
 from kuka_mjx.envs.reach_config import (
     ACTION_MODES,
     ARM_MODELS,
+    CALIBRATION_SIZE,
     JOINT_SPEEDS,
     OBS_SIZE,
     OBSERVATIONS,
@@ -171,7 +172,7 @@ class ReachEnv(Env):
         if self.config.observation == "history":
             info["last_sensed"] = obs
         if self.config.observation == "calibration":  # fold_in: the other keys, and so their draws, stay as they were
-            noise = self.config.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 1), (3,))
+            noise = self.config.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 1), (CALIBRATION_SIZE,))
             tip = self._true_fingertip(data, info, in_use)
             info["calibration"] = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
         # Nothing sent yet, nothing moved: the history's action and displacement start at zero.
