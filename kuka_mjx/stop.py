@@ -129,7 +129,29 @@ def command(prog: str, main: Callable[[], int], immediate: bool = True) -> int:
                 STOP.raise_if_requested()  # asked to stop: the command did not finish as asked
             return code
         except KeyboardInterrupt:
-            STOP.immediate = False  # the line below must not be interrupted by a second signal
-            name = "SIGTERM" if STOP.requested == signal.SIGTERM else "Ctrl-C"
-            print(f"{prog}: interrupted ({name})", file=sys.stderr)
-            return EXIT_INTERRUPTED
+            return _interrupted(prog)
+        except Exception as error:
+            # A C extension's module init turns an interrupt raised inside it into an ImportError
+            # ("initialization failed", tensorstore's under orbax) caused by it: still the stop.
+            if not _caused_by_interrupt(error):
+                raise
+            return _interrupted(prog)
+
+
+def _interrupted(prog: str) -> int:
+    STOP.immediate = False  # the line below must not be interrupted by a second signal
+    name = "SIGTERM" if STOP.requested == signal.SIGTERM else "Ctrl-C"
+    print(f"{prog}: interrupted ({name})", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
+def _caused_by_interrupt(error: BaseException) -> bool:
+    """Whether `error` was raised from, or while handling, a KeyboardInterrupt."""
+    seen: set[int] = set()
+    cause: BaseException | None = error
+    while cause is not None and id(cause) not in seen:
+        if isinstance(cause, KeyboardInterrupt):
+            return True
+        seen.add(id(cause))
+        cause = cause.__cause__ or cause.__context__
+    return False

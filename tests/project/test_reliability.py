@@ -632,6 +632,29 @@ def test_disk_full_under_the_processes_backend_leaves_a_run_the_same_command_rer
 # -- 8 (issue 23): every entry point honours Ctrl-C and SIGTERM --------------------------------
 
 
+def test_an_interrupt_an_import_turned_into_an_error_is_still_exit_130_and_one_line(capsys):
+    """Under load a Ctrl-C 6 s into evaluate landed in tensorstore's module init, which re-raises it
+    as "ImportError: initialization failed" (caused by the KeyboardInterrupt): that was exit 1 and a
+    traceback. Any error caused by the interrupt is the stop; an error of its own still propagates."""
+    from kuka_mjx import stop
+
+    def interrupted_import() -> int:
+        stop.STOP.requested = signal.SIGINT
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as interrupt:
+            raise ImportError("initialization failed") from interrupt
+
+    assert stop.command("prog", interrupted_import) == stop.EXIT_INTERRUPTED
+    assert capsys.readouterr().err == "prog: interrupted (Ctrl-C)\n"
+
+    def broken_import() -> int:
+        raise ImportError("no module named nothing")
+
+    with pytest.raises(ImportError, match="nothing"):
+        stop.command("prog", broken_import)
+
+
 def _entry_argv(entry: str, run: Path, tmp: Path) -> list[str]:
     return {
         "evaluate": ["-m", "kuka_mjx.evaluate", str(run), "--episodes", "20", "--json", str(tmp / "e.json")],
