@@ -183,8 +183,7 @@ class MujocoReach:
         obs = self._observe()
         if cfg.observation == "calibration":  # drawn only then, so the other observations' streams stay as they were
             noise = cfg.calibration_noise * self.rng.standard_normal(CALIBRATION_SIZE)
-            believed = believed_pose(self._believed_base(), self.encoder_error, np)["fingertip_pos"]
-            self.calibration = calibration_reading(self.fingertip, believed, noise)
+            self.calibration = calibration_reading(self.fingertip, self._believed()["fingertip_pos"], noise)
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
         self.action_history = np.zeros_like(self.action_history)
         return self._augment(obs, np.zeros(self.action_size))
@@ -204,7 +203,7 @@ class MujocoReach:
         for i in range(cfg.action_repeat):
             q = d.qpos[:n].copy()  # the true angles
             read = q + self.encoder_error
-            s = believed_pose(self._believed_base(), self.encoder_error, np)
+            s = self._believed()
             dq_ik = ik_joint_step(cfg, s, self.target, self.target_yaw, read, self.home_qpos, np) * gain
             if cfg.arm == "kinematic":  # as ReachEnv._arm_step: the joints follow the law, then kinematics
                 q_new = position_control(cfg, m, q, dq_ik, np)
@@ -237,6 +236,10 @@ class MujocoReach:
         self.last_sensed = sensed
         return observation_of(self.config, sensed, sent, last, self.perturbation, np, self.calibration)
 
+    def _believed(self) -> dict[str, np.ndarray]:
+        """The poses the robot believes in: its kinematics at its readings (true angles + encoder error)."""
+        return believed_pose(self._believed_base(), self.encoder_error, np)
+
     def _believed_base(self) -> dict[str, np.ndarray]:
         """The poses as the robot's kinematics place them: this model's true ones less the base offset."""
         s = self.ids.read(self.data)
@@ -250,5 +253,5 @@ class MujocoReach:
 
     def _observe(self) -> np.ndarray:
         """What the robot observes, undelayed: the poses of its readings (true angles + encoder error)."""
-        s = believed_pose(self._believed_base(), self.encoder_error, np)
-        return self.perturbation.corrupt_observation(observe(s, self.block_pos, self.block_yaw, np), self.rng)
+        sensed = observe(self._believed(), self.block_pos, self.block_yaw, np)
+        return self.perturbation.corrupt_observation(sensed, self.rng)

@@ -92,8 +92,13 @@ class ReachConfig:
 
     @property
     def observation_size(self) -> int:
-        extra = {"paper": 0, "history": self.action_size + HISTORY_SIZE, "oracle": ORACLE_SIZE}
-        extra |= {"group": GROUP_SIZE, "calibration": CALIBRATION_SIZE}
+        extra = {
+            "paper": 0,
+            "history": self.action_size + HISTORY_SIZE,
+            "oracle": ORACLE_SIZE,
+            "group": GROUP_SIZE,
+            "calibration": CALIBRATION_SIZE,
+        }
         return OBS_SIZE + extra[self.observation]
 
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.study import stats
+from kuka_mjx.study.controls import OVERSAMPLED
 from kuka_mjx.study.dose_grid import Cell, cell_name
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
@@ -184,6 +185,8 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     if not rows:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
+    own = [m for m in METHODS if OVERSAMPLED.get(m)]  # those observing more than the controls do
+    owners, observations = _and([m + "'s" for m in own]), _and([str(OVERSAMPLED[m]) for m in own])
     out = [
         f"## The robust methods ({', '.join(METHODS)}) against the goal",
         "",
@@ -191,9 +194,8 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
         f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
         f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
         f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
-        f"{METHOD}'s, oversampled-group's and oversampled-calibration's networks differ from the controls' in "
-        "their first layer (the history observation, the group flag, the calibration reading), so there a seed "
-        "pairs the rng, not every weight.",
+        f"{owners} networks differ from the controls' in their first layer (the {observations} observations), "
+        "so there a seed pairs the rng, not every weight.",
         "",
         f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
         "|---|---|---|---|---|---|",
@@ -232,3 +234,8 @@ def p_text(p: float) -> str:
     if not math.isfinite(p):
         return "—"
     return f"< {P_FLOOR:g}" if p < P_FLOOR else f"{p:.2g}"
+
+
+def _and(words: Sequence[str]) -> str:
+    """The words joined as prose: a; a and b; a, b and c."""
+    return words[0] if len(words) == 1 else f"{', '.join(words[:-1])} and {words[-1]}"
