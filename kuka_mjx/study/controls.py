@@ -41,6 +41,10 @@ with its ablation:
                the robot's kinematics place it, with a camera's noise): what a fleet could measure
                in place of the flag under an encoder or base error (EF/BF), which a robot's own
                observations cannot reveal
+  shared-calibration
+               the shared run's robots and budget with the calibration observation and no extra
+               robots (oversampled-calibration's ablation): whether telling the groups apart is
+               enough, or the minority also needs the experience of a fleet
 
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
@@ -65,6 +69,7 @@ CONTROLS: dict[str, str] = {
     "oversampled": "oversampled-history without the history observation (its ablation)",
     "oversampled-group": "oversampled with a flag telling each robot its group (privileged: a diagnostic)",
     "oversampled-calibration": "oversampled with a calibration check of each robot's kinematics at its start pose",
+    "shared-calibration": "the shared run with the calibration check, no extra robots",
 }
 # The oversampled controls and the observation each trains with.
 OVERSAMPLED: dict[str, Observation | None] = {
@@ -73,6 +78,8 @@ OVERSAMPLED: dict[str, Observation | None] = {
     "oversampled-group": "group",
     "oversampled-calibration": "calibration",
 }
+# The controls whose policy observes more than the shared run's, and what.
+OBSERVING: dict[str, Observation] = {k: v for k, v in OVERSAMPLED.items() if v} | {"shared-calibration": "calibration"}
 
 
 class ControlError(ValueError):
@@ -94,6 +101,8 @@ def control_config(config: TrainConfig, control: str) -> TrainConfig:
         raise ControlError(f"{config.scenario} perturbs all {config.robots} robots: it is its own '{control}'")
     if control in OVERSAMPLED:
         return _oversampled(config, team, OVERSAMPLED[control])
+    if control in OBSERVING:
+        return config.with_fields(observation=OBSERVING[control])
     alone = dataclasses.replace(config, robots=team)
     return alone if control == "alone-total" else _per_robot_budget(alone, config)
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.study import stats
-from kuka_mjx.study.controls import OVERSAMPLED
+from kuka_mjx.study.controls import OBSERVING
 from kuka_mjx.study.dose_grid import Cell, cell_name
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
@@ -29,8 +29,8 @@ METHOD = "oversampled-history"  # study.controls: the robust method's run
 # The methods judged against the goal: the method, its ablation without the history observation,
 # which is a method in its own right (and does at least as well in these data), and the diagnostic
 # told each robot's group (privileged: what the goal would need if the groups were told apart), and
-# the calibration check a fleet could make in the flag's place.
-METHODS = (METHOD, "oversampled", "oversampled-group", "oversampled-calibration")
+# the calibration check a fleet could make in the flag's place, with and without the extra robots.
+METHODS = (METHOD, "oversampled", "oversampled-group", "oversampled-calibration", "shared-calibration")
 # (first, second): first - second, the perturbed group, for every controlled cell that has both
 CONTRASTS = (
     ("shared", "alone"),
@@ -42,6 +42,8 @@ CONTRASTS = (
     ("oversampled-history", "oversampled"),  # what the history observation adds to the extra robots
     ("oversampled-group", "oversampled"),  # what telling each robot its group adds to them
     ("oversampled-calibration", "oversampled"),  # what a calibration check adds to them
+    ("shared-calibration", "shared"),  # what a calibration check alone adds to the shared run
+    ("oversampled-calibration", "shared-calibration"),  # what the extra robots add to a calibrated policy
 )
 
 
@@ -185,8 +187,8 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     if not rows:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
-    own = [m for m in METHODS if OVERSAMPLED.get(m)]  # those observing more than the controls do
-    owners, observations = _and([m + "'s" for m in own]), _and([str(OVERSAMPLED[m]) for m in own])
+    own = [m for m in METHODS if m in OBSERVING]  # those observing more than the controls do
+    owners, observations = _and([m + "'s" for m in own]), _and(list(dict.fromkeys(OBSERVING[m] for m in own)))
     out = [
         f"## The robust methods ({', '.join(METHODS)}) against the goal",
         "",

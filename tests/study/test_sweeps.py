@@ -425,6 +425,10 @@ def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_th
     checked = sweep.plan(base, [("OF5", 0.005)], [2], Path("o"), sweep.parse_controls("oversampled-calibration"))
     assert checked[-1].name == "OF5-m0.005-oversampled-calibration-s2"
     assert ablation.config.with_fields(observation="calibration") == checked[-1].config
+    alone = sweep.plan(base, [("OF5", 0.005)], [2], Path("o"), sweep.parse_controls("shared-calibration"))[-1]
+    assert alone.name == "OF5-m0.005-shared-calibration-s2"
+    assert sweep.RUN_DIR.match(alone.name)["control"] == "shared-calibration"
+    assert alone.config == shared.with_fields(observation="calibration")  # no extra robots: the one change
 
 
 def test_the_report_pools_a_control_apart_from_the_run_it_controls():
