@@ -24,6 +24,12 @@ A scenario name is one or more `<kind><count>` terms joined by '+' (GRAMMAR); ea
 perturbs the last `count` robots, so `IF5+EF5` gives the same five robots both errors and
 `IF5+DI2` gives the last two both and the three before them IF only.
 
+Every perturbed robot of a term carries the same error, as in the paper (`offsets="same"`). With
+`offsets="per-robot"` each robot's error takes its own signs instead: every element the kind hits
+is +-m with the sign fixed by the robot's index (`offset_signs`), so BF's base sits in one of four
+directions and EF's seven encoders take one of 128 patterns; the size of every element is the
+same. Delays keep their sign (a delay is >= 0).
+
 A new kind of an existing channel is one row; a new channel is one `CHANNELS` entry, its
 `Perturbation` fields and the call that applies them in the task.
 
@@ -60,6 +66,11 @@ MAX_ENCODER_OFFSET = 0.5  # rad: 29 degrees, far beyond a calibration error; 2m 
 MAX_GAIN = 0.9  # GW's 1 - m must stay > 0 (a joint that still moves the way it is told)
 MAX_BASE_OFFSET = 0.1  # m: a mounting error, not another cell (the block stays within reach)
 MAX_ANY_MAGNITUDE = float(MAX_DELAY)  # the largest magnitude any kind takes (a --magnitude's outer bound)
+# How the perturbed robots of a term differ (the module's docstring): "same", the paper's, or
+# "per-robot" signs.
+OFFSETS = ("same", "per-robot")
+DEFAULT_OFFSETS = "same"
+_SIGN_STREAM = 26  # the signs' numpy stream, with the robot's index: fixed data, not a training rng
 
 Channel = Literal["observation", "command", "encoder", "gain", "base", "observation delay", "command delay"]
 
@@ -217,8 +228,15 @@ def clean(obs_size: int) -> Perturbation:
     )  # fmt: skip
 
 
-def make(kind: str, magnitude: float, obs_size: int) -> Perturbation:
-    """One robot's perturbation of `kind` (a KIND_TABLE row) and magnitude `magnitude`.
+def offset_signs(robot: int, size: int) -> np.ndarray:
+    """Robot `robot`'s signs (+-1, `size` of them) under per-robot offsets: the same for that index
+    in every scenario and on every machine (numpy's PCG64 stream, not a float computation)."""
+    return np.random.default_rng([_SIGN_STREAM, robot]).choice([-1.0, 1.0], size)
+
+
+def make(kind: str, magnitude: float, obs_size: int, robot: int | None = None) -> Perturbation:
+    """One robot's perturbation of `kind` (a KIND_TABLE row) and magnitude `magnitude`; with `robot`
+    (an index) the elements' signs are that robot's `offset_signs`, else all +.
 
     A delay kind's magnitude is rounded to whole control steps (`scenario` refuses fractions).
     """
@@ -232,6 +250,8 @@ def make(kind: str, magnitude: float, obs_size: int) -> Perturbation:
         size = obs_size if row.channel == "observation" else _SIZES[row.channel]
         hit = np.zeros(size)
         hit[list(range(size)) if row.elements is None else list(row.elements)] = row.sign * float(magnitude)
+        if robot is not None:
+            hit = hit * offset_signs(robot, size)
         if row.variable:
             values = {f"{prefix}_noise_low": hit, f"{prefix}_noise_high": 2 * hit}
         else:
@@ -239,11 +259,12 @@ def make(kind: str, magnitude: float, obs_size: int) -> Perturbation:
     return clean(obs_size).replace(perturbed=jnp.ones((), bool), **{k: jnp.asarray(v) for k, v in values.items()})
 
 
-def combine(terms: tuple[tuple[str, float], ...], obs_size: int) -> Perturbation:
-    """One robot carrying every (kind, magnitude) of `terms`: their errors add (clean if none)."""
+def combine(terms: tuple[tuple[str, float], ...], obs_size: int, robot: int | None = None) -> Perturbation:
+    """One robot carrying every (kind, magnitude) of `terms`: their errors add (clean if none);
+    `robot`: with that robot's signs (`make`)."""
     out = clean(obs_size)
     for kind, magnitude in terms:
-        one = make(kind, magnitude, obs_size)
+        one = make(kind, magnitude, obs_size, robot)
         out = jax.tree.map(lambda a, b: a | b if a.dtype == bool else a + b, out, one)
     return out
 
@@ -292,6 +313,7 @@ class Scenario:
     name: str
     terms: tuple[tuple[tuple[str, float], ...], ...]
     magnitude_set: str = dataclasses.field(default=DEFAULT_MAGNITUDES, compare=False)
+    offsets: str = DEFAULT_OFFSETS  # OFFSETS: every robot of a term alike, or per-robot signs
 
     @property
     def kinds(self) -> tuple[str, ...]:
@@ -322,7 +344,8 @@ class Scenario:
 
     def stacked(self, obs_size: int) -> Perturbation:
         """Per-robot perturbations stacked on a leading robot axis, for a task with `obs_size` observations."""
-        items = [combine(t, obs_size) for t in self.terms]
+        per_robot = self.offsets == "per-robot"
+        items = [combine(t, obs_size, i if per_robot else None) for i, t in enumerate(self.terms)]
         return jax.tree.map(lambda *xs: jnp.stack(xs), *items)
 
     def describe(self) -> str:
@@ -331,7 +354,12 @@ class Scenario:
         mags = MAGNITUDE_SETS[self.magnitude_set]
         lines = [
             f"scenario {self.name}: {self.num_robots} robots, {n_pert} perturbed, {self.num_robots - n_pert} clean; "
-            f"magnitudes {mags.name} ({mags.description})",
+            f"magnitudes {mags.name} ({mags.description})"
+            + (
+                "; per-robot offsets: each element's sign fixed by the robot's index"
+                if self.offsets == "per-robot"
+                else ""
+            ),
             f"{'robot':>5}  {'kind':<6} {'magnitude':>9}  effect",
         ]
         for i, (k, t) in enumerate(zip(self.kinds, self.terms)):
@@ -379,18 +407,22 @@ def scenario(
     robots: int = DEFAULT_ROBOTS,
     magnitude: float | None = None,
     magnitudes: str = DEFAULT_MAGNITUDES,
+    offsets: str = DEFAULT_OFFSETS,
 ) -> Scenario:
     """Build a named scenario (see SCENARIO_NAMES) or a custom one of `<kind><count>` terms (GRAMMAR).
 
     Each term perturbs the last `count` robots, so robot 0 is clean unless a term covers every
     robot. `magnitude` overrides every term's default magnitude (the terms must then share one
     unit); otherwise each kind takes its default from the `magnitudes` set (MAGNITUDE_SETS), and
-    the -large and -multi scenarios theirs: 0.015, and linspace over the set's range.
+    the -large and -multi scenarios theirs: 0.015, and linspace over the set's range. `offsets`
+    (OFFSETS): every perturbed robot of a term alike, or each with its own signs.
     """
     validate.name("scenario", name)
     validate.whole("robots", robots, 1, validate.MAX_ROBOTS)
     if magnitudes not in MAGNITUDE_SETS:
         raise ValueError(f"unknown magnitude set {magnitudes!r}; expected one of {', '.join(MAGNITUDE_SETS)}")
+    if offsets not in OFFSETS:
+        raise ValueError(f"offsets must be one of {', '.join(OFFSETS)}, got {offsets!r}")
     mags = MAGNITUDE_SETS[magnitudes]
     body, _, suffix = name.partition("-")
     terms: list[tuple[Kind, int]] = []
@@ -424,4 +456,4 @@ def scenario(
             values = [default if magnitude is None else magnitude] * count
         for robot, value in zip(range(robots - count, robots), values):
             per_robot[robot].append((kind.name, float(value)))
-    return Scenario(name=name, terms=tuple(tuple(t) for t in per_robot), magnitude_set=magnitudes)
+    return Scenario(name=name, terms=tuple(tuple(t) for t in per_robot), magnitude_set=magnitudes, offsets=offsets)

@@ -47,6 +47,7 @@ class KukaReachEnv(gymnasium.Env):
         width: int = 480,
         height: int = 360,
         magnitudes: str = pert.DEFAULT_MAGNITUDES,
+        offsets: str = pert.DEFAULT_OFFSETS,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; use 'rgb_array' or None")
@@ -58,7 +59,7 @@ class KukaReachEnv(gymnasium.Env):
         validate.whole("robot", robot, 0, robots - 1)
         width = validate.whole("width", width, 1, validate.MAX_FRAME)
         height = validate.whole("height", height, 1, validate.MAX_FRAME)
-        self.sim = MujocoReach(config, scenario, robot, magnitude, robots, magnitudes=magnitudes)
+        self.sim = MujocoReach(config, scenario, robot, magnitude, robots, magnitudes=magnitudes, offsets=offsets)
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.sim.observation_size,), np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, (self.sim.action_size,), np.float32)
         self.render_mode = render_mode

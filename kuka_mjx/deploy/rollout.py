@@ -64,7 +64,7 @@ def read_run_config(run_dir: Path) -> dict[str, Any]:
             raise TypeError("its 'config' is not an object")
         # The settings a rollout takes from the run, checked as the options are (each kind's own
         # magnitude bound, and the set's name, are the scenario's checks in `run`).
-        for key in ("scenario", "magnitudes"):
+        for key in ("scenario", "magnitudes", "offsets"):
             if key in config:
                 validate.name(key, config[key])
         if "robots" in config:
@@ -277,11 +277,15 @@ def run(args: argparse.Namespace) -> list[list[Episode]]:
     robots = args.robots or run_config.get("robots") or pert.DEFAULT_ROBOTS
     magnitude = args.magnitude if args.magnitude is not None else run_config.get("magnitude")
     magnitudes = run_config.get("magnitudes") or pert.DEFAULT_MAGNITUDES  # "paper" before the field existed
+    offsets = run_config.get("offsets") or pert.DEFAULT_OFFSETS  # "same" before the field existed
     robot = robots - 1 if args.robot is None else args.robot
     try:
-        pert.scenario(scenario, robots, magnitude, magnitudes)
+        pert.scenario(scenario, robots, magnitude, magnitudes, offsets)
         chosen = [0, robot] if args.grid else [robot]
-        envs = [mujoco_reach.MujocoReach(config, scenario, r, magnitude, robots, magnitudes=magnitudes) for r in chosen]
+        envs = [
+            mujoco_reach.MujocoReach(config, scenario, r, magnitude, robots, magnitudes=magnitudes, offsets=offsets)
+            for r in chosen
+        ]
     except (ValueError, TypeError) as e:
         raise RolloutError(f"{e}; pass --scenario, --robots or --robot to fix it") from e
 

@@ -63,19 +63,20 @@ def robot_perturbation(
     robots: int = pert.DEFAULT_ROBOTS,
     magnitude: float | None = None,
     magnitudes: str = pert.DEFAULT_MAGNITUDES,
+    offsets: str = pert.DEFAULT_OFFSETS,
 ) -> tuple[pert.Perturbation, str, float]:
     """Robot `robot`'s perturbation in `scenario` (numpy leaves), its kind and (first kind's) magnitude.
 
     ValueError for an unknown scenario or a robot index outside the scenario.
     """
-    p, sc = _robot(scenario, robot, robots, magnitude, magnitudes)
+    p, sc = _robot(scenario, robot, robots, magnitude, magnitudes, offsets)
     return p, sc.kinds[robot], sc.magnitudes[robot]
 
 
 def _robot(
-    scenario: str, robot: int, robots: int, magnitude: float | None, magnitudes: str
+    scenario: str, robot: int, robots: int, magnitude: float | None, magnitudes: str, offsets: str
 ) -> tuple[pert.Perturbation, pert.Scenario]:
-    sc = pert.scenario(scenario, robots, magnitude, magnitudes)
+    sc = pert.scenario(scenario, robots, magnitude, magnitudes, offsets)
     if not 0 <= robot < sc.num_robots:
         raise ValueError(f"robot {robot} is out of range: scenario {scenario} has robots 0..{sc.num_robots - 1}")
     # Delays stay whole numbers (ring-buffer indices); everything else float64 as the simulator.
@@ -97,11 +98,12 @@ class MujocoReach:
         robots: int = pert.DEFAULT_ROBOTS,
         seed: int | None = None,
         magnitudes: str = pert.DEFAULT_MAGNITUDES,
+        offsets: str = pert.DEFAULT_OFFSETS,
     ):
         self.config = config or ReachConfig()
         self.model = load_model()
         self.scenario, self.robot = scenario, robot
-        self.perturbation, sc = _robot(scenario, robot, robots, magnitude, magnitudes)
+        self.perturbation, sc = _robot(scenario, robot, robots, magnitude, magnitudes, offsets)
         self.kind, self.magnitude, self.label = sc.kinds[robot], sc.magnitudes[robot], sc.label(robot)
         # BF: this arm's base truly sits base_offset away from where its kinematics (and MJX) put it.
         self.model.body_pos[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "base")] += (

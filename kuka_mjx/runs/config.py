@@ -36,6 +36,9 @@ class TrainConfig:
     # Named default magnitudes (perturbations.MAGNITUDE_SETS): "paper" (its text) or "code" (its
     # released code). Absent from config.json files written before it: "paper", what they ran.
     magnitudes: str = pert.DEFAULT_MAGNITUDES
+    # perturbations.OFFSETS: "same" (the paper's: every perturbed robot of a term alike) or
+    # "per-robot" (each its own signs). Absent from older config.json: "same", what they ran.
+    offsets: str = pert.DEFAULT_OFFSETS
     seed: int = 0
     total_steps: int = 4_000_000
     eval_every: int = 400_000  # env steps
@@ -90,7 +93,7 @@ class TrainConfig:
         return max(1, min(self.num_updates, round(self.eval_every / self.steps_per_update)))
 
     def make_scenario(self) -> pert.Scenario:
-        return pert.scenario(self.scenario, self.robots, self.magnitude, self.magnitudes)
+        return pert.scenario(self.scenario, self.robots, self.magnitude, self.magnitudes, self.offsets)
 
     def check(self) -> None:
         """Every field of its declared type, every number and name the commands take within its bound
@@ -112,7 +115,14 @@ class TrainConfig:
     def static_key(self) -> TrainConfig:
         """What must agree for runs to share one compiled program: all but seed and scenario (its
         perturbations, magnitudes included, are data)."""
-        return dataclasses.replace(self, scenario="base", magnitude=None, magnitudes=pert.DEFAULT_MAGNITUDES, seed=0)
+        return dataclasses.replace(
+            self,
+            scenario="base",
+            magnitude=None,
+            magnitudes=pert.DEFAULT_MAGNITUDES,
+            offsets=pert.DEFAULT_OFFSETS,
+            seed=0,
+        )
 
 
 _TOP = tuple(f.name for f in dataclasses.fields(TrainConfig) if f.name not in ("env", "ppo"))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -74,7 +75,7 @@ def _check_resume_matches(args: argparse.Namespace, saved: TrainConfig) -> None:
         value = getattr(args, opt)
         if field == "magnitude" and value is not None and saved.magnitude is None:
             # The run used its scenario's default magnitude: a --magnitude giving the same robots matches.
-            if pert.scenario(saved.scenario, saved.robots, value, saved.magnitudes) == saved.make_scenario():
+            if dataclasses.replace(saved, magnitude=value).make_scenario() == saved.make_scenario():
                 continue
         if value is not None and value != saved.get(field):
             flag = "--" + opt.replace("_", "-")

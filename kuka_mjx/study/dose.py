@@ -36,7 +36,7 @@ import numpy as np
 from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.cache import enable_compilation_cache
-from kuka_mjx.runs.config import RunError
+from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import dose_budgets, dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
@@ -78,6 +78,19 @@ def _unit(kind: str) -> str:
     return pert.KIND_BY_NAME[kind].unit
 
 
+def _offsets_text(results: Path) -> str:
+    """A sentence naming the runs whose perturbed robots each carry their own signs (TrainConfig.offsets),
+    or "" where every run's robots of a term are alike (the paper's)."""
+    runs = grid_runs(results)
+    own = [r for r in runs if config_from_json(r).offsets != pert.DEFAULT_OFFSETS]
+    if not own:
+        return ""
+    return (
+        f" Per-robot offsets in {len(own)} of the {len(runs)} runs: each element an error hits is ±m, its sign "
+        "fixed by the robot's index (perturbations.offset_signs), so the perturbed robots differ from each other."
+    )
+
+
 def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     """The text of RESULTS/DOSE.md; the phase maps are written beside it unless `figures` is False."""
     base, every = cells(results)
@@ -101,7 +114,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         f"in log magnitude, first falls {BREAK_DROP} below base's, seed-paired; interval: {stats.CROSSING.caption()}. "
         f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state; at 1.00 the "
         f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "
-        f"its episodes, every robot under the error; interval: {stats.RATE.caption()}.",
+        f"its episodes, every robot under the error; interval: {stats.RATE.caption()}." + _offsets_text(results),
         "",
     ]
     for kind in sorted({k for k, _ in rows}):

@@ -85,7 +85,7 @@ def _evaluate_limits(
     env = envs.make(config.task, config.env)
     limit = jax.jit(lambda rng, perts: run_episodes(env, perts, rng, episodes, limit_controller(env)))
     for name, (_, kind, magnitude) in todo.items():
-        scenario = pert.scenario(f"{kind}{config.robots}", config.robots, magnitude)
+        scenario = pert.scenario(f"{kind}{config.robots}", config.robots, magnitude, offsets=config.offsets)
         out = jax.device_get(limit(jax.random.PRNGKey(seed), scenario.stacked(env.sensor_size)))
         n = config.robots * episodes
         row = {"run": name, "env_steps": 0, "episodes_per_robot": episodes, "seed": seed}

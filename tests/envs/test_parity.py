@@ -304,6 +304,16 @@ def test_calibration_observation_reads_the_kinematic_error_in_both_simulators():
             assert 1e-3 < np.linalg.norm(reading[0]) < 5e-2
     clean = jax.tree.map(lambda x: x[0], pert.scenario("BF5", ROBOTS).stacked(OBS_SIZE))
     assert np.all(np.asarray(_reset_at(env)(jax.random.PRNGKey(0), clean).obs[9:]) == 0.0)
+    # Per-robot offsets: each robot reads its own offset, in both simulators.
+    own = pert.scenario("BF5", ROBOTS, offsets="per-robot").stacked(OBS_SIZE)
+    read = {}
+    for robot in (ROBOTS - 5, ROBOTS - 2):  # robots whose signs differ (perturbations.offset_signs)
+        p = jax.tree.map(lambda x, i=robot: x[i], own)
+        read[robot] = np.asarray(_reset_at(env)(jax.random.PRNGKey(0), p).obs[9:])
+        np.testing.assert_allclose(read[robot], p.base_offset, atol=1e-7)
+        sim = MujocoReach(env.config, "BF5", robot, robots=ROBOTS, offsets="per-robot")
+        np.testing.assert_allclose(sim.reset(seed=1)[9:], read[robot], atol=1e-6)
+    assert not np.allclose(read[ROBOTS - 5], read[ROBOTS - 2])
 
     noisy = ReachEnv(ReachConfig(observation="calibration"))
     readings = jax.jit(jax.vmap(noisy.reset_perturbed, (0, None)))(jax.random.split(jax.random.PRNGKey(1), 400), clean)

@@ -213,3 +213,47 @@ def test_magnitudes_in_config_json_describe_and_sweeps(tmp_path, capsys):
     assert sweep.base_config(args).magnitudes == "code"
     with pytest.raises(ValueError, match="--magnitudes code does not match the resumed run's paper"):
         train._check_resume_matches(train.parse_args(["--magnitudes", "code"]), config.with_fields(magnitudes="paper"))
+
+
+def test_per_robot_offsets_give_each_perturbed_robot_its_own_signs(tmp_path, capsys):
+    """offsets="per-robot": every element a kind hits is +-m, the sign fixed by the robot's index
+    (the same robot index, the same signs, in every scenario); clean robots and delays as before;
+    the paper's "same" is the default and unchanged; a config carries it, old config.json files
+    read as "same", and it is data (one compiled program for both)."""
+    import json
+
+    from kuka_mjx.runs import config as run_config
+
+    same, own = pert.scenario("EF5", 30, 0.1), pert.scenario("EF5", 30, 0.1, offsets="per-robot")
+    assert same != own and pert.scenario("EF5", 30, 0.1, offsets="same") == same
+    m = np.float32(0.1)  # the leaves are float32: signs multiply exactly
+    enc = np.asarray(own.stacked(9).enc_offset)
+    np.testing.assert_array_equal(np.asarray(same.stacked(9).enc_offset)[25:], np.full((5, 7), m))
+    np.testing.assert_array_equal(np.abs(enc[25:]), np.full((5, 7), m))  # every element's size is m
+    assert not enc[:25].any()  # clean robots stay clean
+    for robot in range(25, 30):
+        np.testing.assert_array_equal(enc[robot], m * pert.offset_signs(robot, 7).astype(np.float32))
+    assert len({tuple(row) for row in enc[25:]}) > 1  # the perturbed robots differ from each other
+    whole = np.asarray(pert.scenario("EF30", 30, 0.1, offsets="per-robot").stacked(9).enc_offset)
+    np.testing.assert_array_equal(whole[25:], enc[25:])  # tied to the index, not to the scenario
+    base = np.asarray(pert.scenario("BF30", 30, 0.1, offsets="per-robot").stacked(9).base_offset)
+    assert len({tuple(np.sign(b[:2])) for b in base}) == 4 and not base[:, 2].any()  # BF: four directions in x, y
+    delay = pert.scenario("DI5", 30, offsets="per-robot").stacked(9).obs_delay
+    np.testing.assert_array_equal(np.asarray(delay), np.asarray(pert.scenario("DI5", 30).stacked(9).obs_delay))
+    with pytest.raises(ValueError, match="offsets must be one of same, per-robot"):
+        pert.scenario("EF5", 30, offsets="random")
+    assert "per-robot offsets" in own.describe().splitlines()[0]
+
+    config = train.build_config(train.parse_args(["--scenario", "EF5", "--set", "offsets=per-robot"]))
+    assert config.offsets == "per-robot" and config.make_scenario().offsets == "per-robot"
+    assert config.static_key() == config.with_fields(offsets="same").static_key()  # data: one program
+    (tmp_path / "config.json").write_text(json.dumps(run_config.config_to_json(config)))
+    assert run_config.config_from_json(tmp_path) == config
+    doc = json.loads((tmp_path / "config.json").read_text())
+    del doc["config"]["offsets"]  # a config.json written before the field existed
+    (tmp_path / "config.json").write_text(json.dumps(doc))
+    assert run_config.config_from_json(tmp_path).offsets == "same"
+    assert train.main(["--scenario", "EF5", "--set", "offsets=random", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "offsets must be one of same, per-robot" in err
+    assert not (tmp_path / "r").exists()

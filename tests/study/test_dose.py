@@ -96,6 +96,17 @@ def test_a_group_without_robots_is_left_out(tmp_path):
     assert "| 30 | perturbed |" in text and "| 30 | clean |" not in text
 
 
+def test_the_report_says_which_runs_give_each_robot_its_own_offsets(tmp_path):
+    runs = {f"base-s{k}": (0.97, math.nan) for k in range(3)} | {f"BF5-m0.005-s{k}": (0.9, 0.5) for k in range(3)}
+    _write(tmp_path, runs)
+    assert "Per-robot offsets" not in dose.render(tmp_path, reps=200, figures=False)  # the paper's: all alike
+    for k in range(3):
+        path = tmp_path / f"BF5-m0.005-s{k}" / "config.json"
+        own = TrainConfig(scenario="BF5", robots=30, offsets="per-robot")
+        path.write_text(json.dumps(run_io.config_to_json(own)))
+    assert "Per-robot offsets in 3 of the 6 runs" in dose.render(tmp_path, reps=200, figures=False)
+
+
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     for argv, message in ((["report", str(tmp_path / "nope")], "not a directory"),
                           (["report", str(tmp_path)], "no grid run"),

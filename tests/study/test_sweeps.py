@@ -429,6 +429,9 @@ def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_th
     assert alone.name == "OF5-m0.005-shared-calibration-s2"
     assert sweep.RUN_DIR.match(alone.name)["control"] == "shared-calibration"
     assert alone.config == shared.with_fields(observation="calibration")  # no extra robots: the one change
+    own = sweep.plan(base.with_fields(offsets="per-robot"), [("BF5", 0.1)], [2], Path("o"), sweep.parse_controls(
+        "oversampled-calibration"))[-1].config  # fmt: skip
+    assert own.offsets == "per-robot" and own.make_scenario().offsets == "per-robot"  # the fleet's own signs too
 
 
 def test_the_report_pools_a_control_apart_from_the_run_it_controls():
