@@ -363,10 +363,21 @@ class Scenario:
             f"{'robot':>5}  {'kind':<6} {'magnitude':>9}  effect",
         ]
         for i, (k, t) in enumerate(zip(self.kinds, self.terms)):
-            effect = "; ".join(KIND_BY_NAME[kind].describe(m) for kind, m in t) or "-"
+            effect = "; ".join(self._effect(i, kind, m) for kind, m in t) or "-"
             magnitude = "+".join(f"{m:.4f}" for _, m in t) or f"{0.0:.4f}"
             lines.append(f"{i:>5}  {k:<6} {magnitude:>9}  {effect}")
         return "\n".join(lines)
+
+    def _effect(self, robot: int, kind: str, magnitude: float) -> str:
+        """The KIND_TABLE row's text, with the robot's signs where they are its own."""
+        row = KIND_BY_NAME[kind]
+        if self.offsets != "per-robot" or row.channel in DELAY_CHANNELS:
+            return row.describe(magnitude)
+        if row.channel == "observation":  # sized by the task, which a scenario does not know
+            return f"{row.describe(magnitude)}, each element's sign the robot's own"
+        signs = offset_signs(robot, _SIZES[row.channel])
+        hit = range(len(signs)) if row.elements is None else row.elements
+        return f"{row.describe(magnitude)}, signs {''.join('+' if signs[j] > 0 else '-' for j in hit)}"
 
 
 # Named scenarios of the paper (Fig. 2 and Fig. 3).

@@ -243,6 +243,8 @@ def test_per_robot_offsets_give_each_perturbed_robot_its_own_signs(tmp_path, cap
     with pytest.raises(ValueError, match="offsets must be one of same, per-robot"):
         pert.scenario("EF5", 30, offsets="random")
     assert "per-robot offsets" in own.describe().splitlines()[0]
+    signs = "".join("+" if x > 0 else "-" for x in pert.offset_signs(29, 7))
+    assert own.describe().splitlines()[-1].endswith(f"signs {signs}")  # robot 29's own, not the kind's "+"
 
     config = train.build_config(train.parse_args(["--scenario", "EF5", "--set", "offsets=per-robot"]))
     assert config.offsets == "per-robot" and config.make_scenario().offsets == "per-robot"
