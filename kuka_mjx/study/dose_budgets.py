@@ -28,8 +28,9 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError
 from kuka_mjx.study import stats
 from kuka_mjx.study.dose_breaking import BREAK_DROP, breaking
-from kuka_mjx.study.dose_compare import decided, p_text, paired
+from kuka_mjx.study.dose_compare import decided, paired
 from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, cells, parse_run, read_rows
+from kuka_mjx.study.stats import p_text
 
 
 def render(short: Path, long: Path, reps: int = stats.REPS) -> str:

@@ -23,6 +23,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.study import stats
 from kuka_mjx.study.controls import OBSERVING
 from kuka_mjx.study.dose_grid import Cell, cell_name
+from kuka_mjx.study.stats import p_text
 
 MARGIN = 0.05  # "within 0.05" of the issue: the method's goal and the clean group's allowance
 METHOD = "oversampled-history"  # study.controls: the robust method's run
@@ -225,17 +226,6 @@ def verdict(d: stats.Difference, adjusted_p: float) -> str:
     if not decided(d, adjusted_p):
         return "undecided"
     return "shown" if d.value > -MARGIN else "refuted"
-
-
-# Below this a p-value is printed as a bound: a normal tail far out underflows to 0.0, and
-# "p 0" (or a Holm p of 0, m times it) would claim certainty no test gives.
-P_FLOOR = 1e-12
-
-
-def p_text(p: float) -> str:
-    if not math.isfinite(p):
-        return "—"
-    return f"< {P_FLOOR:g}" if p < P_FLOOR else f"{p:.2g}"
 
 
 def _and(words: Sequence[str]) -> str:

@@ -365,6 +365,18 @@ def rate_p(k: int, n: int, p0: float) -> float:
     return float(2 * stats.norm.sf(abs(z)))
 
 
+# Below this a p-value is printed as a bound: a normal tail far out underflows to 0.0, and
+# "p 0" (or a Holm p of 0, m times it) would claim certainty no test gives.
+P_FLOOR = 1e-12
+
+
+def p_text(p: float) -> str:
+    """A p-value as the reports print it: two digits, a bound below P_FLOOR, — when there is none."""
+    if not math.isfinite(p):
+        return "—"
+    return f"< {P_FLOOR:g}" if p < P_FLOOR else f"{p:.2g}"
+
+
 def holm(p: Sequence[float]) -> np.ndarray:
     """Holm's step-down adjusted p-values (nan entries stay nan and do not count in the family)."""
     p = np.asarray(p, float)

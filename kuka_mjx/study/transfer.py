@@ -2,13 +2,16 @@
 
     python -m sweeps.transfer RESULTS/ --out DIR [--kinds IF,IV,OF,OV] [--magnitudes 0.005,0.015]
     python -m sweeps.transfer RESULTS/ --out DIR --columns EF:0.02,GW:0.5,DI:16   # any kinds, own units
+    python -m sweeps.transfer --out DIR     # TRANSFER.md and transfer.png again, from DIR/transfer.json
 
 Rows are the training scenarios of the complete runs in RESULTS (a sweep's directory; the
 seeds of one scenario are pooled). Columns are `clean` (no robot perturbed) and each kind at
 each magnitude with EVERY robot under it, so a cell says how a team of new robots with that
 error fares under the trained policy. A cell is the success over the seeds: the mean, with the
 study's interval for a mean over seeds (stats.MEAN) from 3 seeds on, and the Wilson interval
-(stats.RATE) over the pooled episodes below that; the table's caption names both.
+(stats.RATE) over the pooled episodes below that; the table's caption names both. Below it,
+every other row minus `base`'s (REFERENCE) in each error column, over seeds (stats.DIFF, from 3
+seeds each), with p against 0 and the Benjamini-Hochberg and Holm adjusted p over those cells.
 
 DIR/transfer.json holds every (run, column) evaluation; rerunning the same command resumes
 from it (only missing runs are evaluated). DIR/TRANSFER.md is the table, DIR/transfer.png
@@ -36,6 +39,7 @@ from kuka_mjx.study import seeds
 from kuka_mjx.study import stats as study_stats
 
 OUTPUTS = frozenset({"transfer.json", "TRANSFER.md", "transfer.png"})
+REFERENCE = "base"  # the row every other is compared with: the policy trained without errors
 Column = tuple[str, float | None]  # (kind or "clean", magnitude)
 
 
@@ -156,6 +160,50 @@ def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[st
     return order, cols, table
 
 
+def differences(state: dict[str, Any]) -> list[tuple[str, Column, study_stats.Difference]]:
+    """(row, column, row - REFERENCE) for every other row with 3 seeds and every error column.
+
+    Unpaired (stats.DIFF): transfer.json does not say which rows' networks start alike (a history
+    or oracle policy's input differs from base's), so no seed is paired with another."""
+    cols = [tuple(c) for c in state["columns"]]
+    by_row: dict[str, list[list[float]]] = collections.defaultdict(list)
+    for entry in state["runs"].values():
+        by_row[entry["training"]].append([r["all"]["success"] for r in entry["rows"]])
+    if len(by_row.get(REFERENCE, ())) < 3:
+        return []
+    ref = np.array(by_row[REFERENCE])
+    return [
+        (name, col, study_stats.compare([np.array(by_row[name])[:, j]], [ref[:, j]]))
+        for name in sorted(n for n in by_row if n != REFERENCE and len(by_row[n]) >= 3)
+        for j, col in enumerate(cols)
+        if col[0] != "clean"
+    ]
+
+
+def _differences_markdown(state: dict[str, Any]) -> list[str]:
+    found = differences(state)
+    if not found:
+        return []
+    bh, holm = study_stats.bh([d.p for *_, d in found]), study_stats.holm([d.p for *_, d in found])
+    return [
+        "",
+        f"## Each row minus {REFERENCE}'s policy",
+        "",
+        f"Success under each error column, the row's seeds minus {REFERENCE}'s [{study_stats.DIFF.caption()}; "
+        "unpaired: a row's networks may differ from base's in input size]; p against 0, and the "
+        f"Benjamini-Hochberg (BH) and Holm adjusted p over the {len(found)} cells of this table.",
+        "",
+        "| trained under | deployed under | difference (seeds) | p | BH p | Holm p |",
+        "|---|---|---|---|---|---|",
+        *(
+            f"| {name} | {label(col)} | {d.text('+.2f')} ({d.n}) | "
+            + " | ".join(study_stats.p_text(p) for p in (d.p, b, h))
+            + " |"
+            for (name, col, d), b, h in zip(found, bh, holm)
+        ),
+    ]
+
+
 def to_markdown(state: dict[str, Any]) -> str:
     rows, cols, table = cells(state)
     lines = [
@@ -175,7 +223,7 @@ def to_markdown(state: dict[str, Any]) -> str:
             c = table[(name, j)]
             cells_text.append(f"{c['mean']:.2f} [{c['low']:.2f}, {c['high']:.2f}] ({c['seeds']})")
         lines.append(f"| {name} | " + " | ".join(cells_text) + " |")
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines + _differences_markdown(state)) + "\n"
 
 
 def plot(state: dict[str, Any], out: Path) -> None:
@@ -220,7 +268,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.transfer", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("results", type=Path, help="a sweep's results directory (sweeps.run --out)")
+    p.add_argument(
+        "results",
+        type=Path,
+        nargs="?",
+        help="a sweep's results directory (sweeps.run --out); without it, --out's transfer.json is rendered again",
+    )
     p.add_argument("--out", type=Path, required=True, help="where transfer.json, TRANSFER.md, transfer.png go")
     p.add_argument("--kinds", default="IF,IV,OF,OV", help="comma list of perturbation kinds (default IF,IV,OF,OV)")
     p.add_argument("--magnitudes", default="0.005,0.015", help="comma list in metres (default 0.005,0.015)")
@@ -250,6 +303,8 @@ def _main(argv: list[str] | None) -> int:
             cols = parse_columns(args.columns)
         except ValueError as e:
             p.error(f"--columns: {e}")
+    if args.results is None:
+        return _render(p, args.out)
     if not args.results.is_dir():
         p.error(f"{args.results} is not a directory")
     try:
@@ -269,6 +324,28 @@ def _main(argv: list[str] | None) -> int:
     except OSError as e:  # /proc/x passes the writability check; a full disk; transfer.json keeps what was done
         p.error(f"cannot write --out {args.out} ({e.strerror or e}{': ' + str(e.filename) if e.filename else ''})")
     print(f"wrote {args.out / 'TRANSFER.md'} and {args.out / 'transfer.png'}")
+    return 0
+
+
+def _render(p: cli.Parser, out: Path) -> int:
+    """TRANSFER.md and transfer.png again from OUT/transfer.json, nothing evaluated."""
+    path = out / "transfer.json"
+    try:
+        state = json.loads(path.read_text())
+        rows, _, _ = cells(state)
+        text = to_markdown(state)
+    except FileNotFoundError:
+        p.error(f"{path} does not exist: give RESULTS to evaluate a matrix first")
+    except (OSError, ValueError, TypeError, KeyError, IndexError) as e:  # bad JSON and bad UTF-8 included
+        p.error(f"{path} is not a transfer matrix ({e})")
+    if not rows:
+        p.error(f"{path} holds no evaluated run")
+    try:
+        write_atomic(out / "TRANSFER.md", text)
+        plot(state, out / "transfer.png")
+    except OSError as e:
+        p.error(f"cannot write --out {out} ({e.strerror or e})")
+    print(f"wrote {out / 'TRANSFER.md'} and {out / 'transfer.png'} from {path}")
     return 0
 
 

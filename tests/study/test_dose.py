@@ -12,7 +12,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose, dose_breaking, dose_compare
+from kuka_mjx.study import dose, dose_breaking, dose_compare, stats
 
 MAGS = (0.001, 0.002, 0.004, 0.008)
 
@@ -313,9 +313,9 @@ def test_a_p_value_too_small_for_floats_is_printed_as_a_bound_never_as_0():
     minority = _cell(5, None, [0.00, 0.01, 0.00, 0.00, 0.01])  # BF5 at 100 mm: -0.99, seeds tight
     lines = dose_compare.minority_tests([team, minority], reps=2000)
     row = [c.strip() for c in next(x for x in lines if x.startswith("| OF5")).split("|")[1:-1]]
-    assert row[2] == row[3] == f"< {dose_compare.P_FLOOR:g}"
-    assert dose_compare.p_text(0.0) == "< 1e-12" and dose_compare.p_text(0.0123) == "0.012"
-    assert dose_compare.p_text(math.nan) == "—"
+    assert row[2] == row[3] == f"< {stats.P_FLOOR:g}"
+    assert stats.p_text(0.0) == "< 1e-12" and stats.p_text(0.0123) == "0.012"
+    assert stats.p_text(math.nan) == "—"
 
 
 def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_path, capsys):

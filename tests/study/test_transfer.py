@@ -126,3 +126,53 @@ def test_interrupted_before_its_first_row_it_leaves_no_empty_out(results, tmp_pa
     code, _, err = run_main(transfer.main, [str(results), "--out", str(out)])
     assert code == 130 and err.count("\n") == 1, err
     assert not out.exists()
+
+
+def _two_columns(successes_by_row: dict[str, list[tuple[float, float]]]) -> dict:
+    """A matrix of a clean and an `IF 10 mm` column: each row's seeds' (clean, IF) success."""
+    runs = {}
+    for name, seeds in successes_by_row.items():
+        for i, (clean, under) in enumerate(seeds):
+            rows = [{"all": {"success": s, "episodes": 600}} for s in (clean, under)]
+            runs[f"{name}-s{i}"] = {"training": name, "rows": rows}
+    return {"episodes": 20, "seed": 1000, "columns": [["clean", None], ["IF", 0.01]], "runs": runs}
+
+
+def test_each_row_minus_base_is_an_unpaired_difference_with_bh_and_holm():
+    state = _two_columns({
+        "base": [(1.0, u) for u in (0.30, 0.35, 0.40, 0.32, 0.38)],
+        "IV25": [(1.0, u) for u in (0.70, 0.65, 0.72, 0.68, 0.66)],
+        "OF5": [(1.0, u) for u in (0.31, 0.36, 0.39, 0.33, 0.37)],
+        "two seeds": [(1.0, 0.9), (1.0, 0.9)],  # too few to compare: no row
+    })  # fmt: skip
+    found = transfer.differences(state)
+    assert [(name, col) for name, col, _ in found] == [("IV25", ("IF", 0.01)), ("OF5", ("IF", 0.01))]  # no clean
+    (_, _, better), (_, _, alike) = found
+    assert better.value == pytest.approx(0.682 - 0.35) and 0 < better.low < better.value < better.high
+    assert better.p < 0.05
+    assert alike.low < 0 < alike.high and alike.method.caption() == transfer.study_stats.DIFF.caption()
+    md = transfer.to_markdown(state)
+    assert "## Each row minus base's policy" in md and "over the 2 cells of this table" in md
+    assert (
+        "| IV25 | IF 10 mm | +0.33 [" in md
+        and "| trained under | deployed under | difference (seeds) | p | BH p |" in md
+    )
+    assert "minus base" not in transfer.to_markdown(_two_columns({"IV25": [(1.0, 0.7)] * 3}))  # no base: no table
+
+
+def test_out_alone_renders_its_transfer_json_again(tmp_path):
+    out = tmp_path / "matrix"
+    out.mkdir()
+    code, _, err = run_main(transfer.main, ["--out", str(out)])
+    assert code == 2 and err.count("\n") == 1 and "does not exist" in err, err
+    (out / "transfer.json").write_text("{not json")
+    code, _, err = run_main(transfer.main, ["--out", str(out)])
+    assert code == 2 and err.count("\n") == 1 and "is not a transfer matrix" in err, err
+    assert sorted(p.name for p in out.iterdir()) == ["transfer.json"]  # left as it was
+    state = _two_columns({"base": [(1.0, 0.3), (1.0, 0.4), (1.0, 0.35)], "OF5": [(1.0, 0.6), (1.0, 0.5), (1.0, 0.55)]})
+    (out / "transfer.json").write_text(json.dumps(state))
+    code, stdout, err = run_main(transfer.main, ["--out", str(out)])
+    assert code == 0, err
+    assert (out / "TRANSFER.md").read_text() == transfer.to_markdown(state) and (
+        out / "transfer.png"
+    ).stat().st_size > 0
