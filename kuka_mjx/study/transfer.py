@@ -139,12 +139,18 @@ def run_transfer(
     return state
 
 
-def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[str, int], dict[str, float]]]:
-    """(training rows, columns, {(row, column index): mean, low, high, seeds}) of the `all` group."""
-    cols = [tuple(c) for c in state["columns"]]
+def _by_row(state: dict[str, Any]) -> dict[str, list[list[dict[str, Any]]]]:
+    """Each training row's evaluated runs (seeds), each a list of its per-column rows."""
     by_row: dict[str, list[list[dict[str, Any]]]] = collections.defaultdict(list)
     for entry in state["runs"].values():
         by_row[entry["training"]].append(entry["rows"])
+    return by_row
+
+
+def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[str, int], dict[str, float]]]:
+    """(training rows, columns, {(row, column index): mean, low, high, seeds}) of the `all` group."""
+    cols = [tuple(c) for c in state["columns"]]
+    by_row = _by_row(state)
     order = sorted(by_row, key=lambda n: (n != "base", n))
     table = {}
     samples = {(name, j): [r[j]["all"] for r in by_row[name]] for name in order for j in range(len(cols))}
@@ -166,14 +172,14 @@ def differences(state: dict[str, Any]) -> list[tuple[str, Column, study_stats.Di
     Unpaired (stats.DIFF): transfer.json does not say which rows' networks start alike (a history
     or oracle policy's input differs from base's), so no seed is paired with another."""
     cols = [tuple(c) for c in state["columns"]]
-    by_row: dict[str, list[list[float]]] = collections.defaultdict(list)
-    for entry in state["runs"].values():
-        by_row[entry["training"]].append([r["all"]["success"] for r in entry["rows"]])
+    by_row = {
+        name: np.array([[r["all"]["success"] for r in rows] for rows in runs]) for name, runs in _by_row(state).items()
+    }
     if len(by_row.get(REFERENCE, ())) < 3:
         return []
-    ref = np.array(by_row[REFERENCE])
+    ref = by_row[REFERENCE]
     return [
-        (name, col, study_stats.compare([np.array(by_row[name])[:, j]], [ref[:, j]]))
+        (name, col, study_stats.compare([by_row[name][:, j]], [ref[:, j]]))
         for name in sorted(n for n in by_row if n != REFERENCE and len(by_row[n]) >= 3)
         for j, col in enumerate(cols)
         if col[0] != "clean"
