@@ -8,9 +8,15 @@ import re
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-# The reports the dose prose quotes: the 4M study, the 2M OF grid, its budget check, and the
-# transfer matrix it reads its magnitude ranges from.
-REPORTS = ("docs/dose/4m/DOSE.md", "docs/dose/DOSE.md", "docs/dose/BUDGETS.md", "docs/kinds/transfer/TRANSFER.md")
+# The reports the dose prose quotes: the 4M study, its per-robot-offsets runs, the 2M OF grid, its
+# budget check, and the transfer matrix it reads its magnitude ranges from.
+REPORTS = (
+    "docs/dose/4m/DOSE.md",
+    "docs/dose/4m-signs/DOSE.md",
+    "docs/dose/DOSE.md",
+    "docs/dose/BUDGETS.md",
+    "docs/kinds/transfer/TRANSFER.md",
+)
 NUMBER = r"[−+-]?\d+\.\d+"
 INTERVAL = re.compile(rf"({NUMBER}) \[({NUMBER}), ({NUMBER})\]")
 README_START, README_END = "<!-- dose figures", "<!-- /dose figures -->"
