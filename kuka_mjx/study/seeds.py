@@ -42,9 +42,11 @@ def seed_successes(evaluations: Path, group: str = "all", scenario: str | None =
     return [r["run"] for r in records], np.array([r[group]["success"] for r in records], float)
 
 
-def summaries(samples: dict[str, np.ndarray], seed: int = 0) -> dict[str, dict[str, float]]:
-    """summary() of each sample, their intervals in one rliable call per sample size (it is slow per call)."""
-    est = study_stats.estimates(samples, seed=seed)
+def summaries(samples: dict[str, np.ndarray], seed: int = 0, apart: bool = False) -> dict[str, dict[str, float]]:
+    """summary() of each sample, their intervals in one rliable call per sample size (it is slow per
+    call), or with `apart` one call per sample, so a sample's interval is the same whatever others
+    are summarised beside it (stats.estimates_apart)."""
+    est = (study_stats.estimates_apart if apart else study_stats.estimates)(samples, seed=seed)
     out = {}
     for name, x in samples.items():
         e = est[name]["mean"]
@@ -78,7 +80,7 @@ def table(named: dict[str, Path], group: str, scenario: str | None = None, again
         f"|{extra}",
         "|---|---|---|---|---|---|" + ("---|" if against else ""),
     ]
-    summed = summaries(successes)
+    summed = summaries(successes, apart=True)  # a row reads the same in every table (sweeps.seeds)
     for name, s in successes.items():
         m = summed[name]
         per_seed = " / ".join(f"{x:.2f}" for x in s)

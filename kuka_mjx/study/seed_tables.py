@@ -1,0 +1,319 @@
+"""The docs' seed tables as one report: each configuration's re-evaluated success per seed, its mean
+with an interval, its worst seed, and the differences the prose quotes, each with p and the
+Benjamini-Hochberg and Holm adjusted p over its table.
+
+    python -m sweeps.seeds docs/seeds.toml --out docs/SEEDS.md
+
+The spec (TOML) names every table the docs print from `kuka_mjx.evaluate --json` files, so a
+number in docs/learner.md or docs/results.md is one this report printed, not one assembled by
+hand from a command line:
+
+    [[table]]
+    id = "learner"                      # the heading's anchor
+    title = "base on the original arm"  # what the table measures
+    groups = ["all"]                    # of all / clean / perturbed
+    [[table.row]]
+    name = "default"                    # what differences refer to
+    label = "the default learner"       # what the report prints
+    evaluations = "docs/learning-original-arm/annealed/evaluations.json"
+    scenario = "base"                   # optional: only this scenario's runs
+    seeds = "0-4"                       # optional: only these seeds
+    [[table.difference]]
+    a = "default"                       # a − b, in `group`
+    b = "unannealed"
+    group = "all"
+    paired = true                       # seed k starts from the same networks in a and b
+
+A paired difference bootstraps the per-seed differences over the seeds both rows have (stats.PAIRED);
+an unpaired one resamples each row's seeds apart (stats.DIFF). Means use stats.MEAN, each row
+bootstrapped on its own, so the same runs read the same in every table. A table's
+differences are its family for BH and Holm. Paths in the spec are relative to the working directory,
+as `evaluate --json` wrote them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from kuka_mjx import cli, stop
+from kuka_mjx.runs.config import config_from_json
+from kuka_mjx.runs.rundir import write_atomic
+from kuka_mjx.study import seeds as seed_summary
+from kuka_mjx.study import stats
+from kuka_mjx.study.plan import SweepError, parse_seeds
+from kuka_mjx.study.results import GROUPS
+
+
+class SpecError(ValueError):
+    """The spec or a file it names cannot be read as asked (one line, for the command's error)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    name: str
+    label: str
+    evaluations: Path
+    scenario: str | None = None
+    seeds: tuple[int, ...] | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class Difference:
+    a: str
+    b: str
+    group: str
+    paired: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Table:
+    id: str
+    title: str
+    groups: tuple[str, ...]
+    rows: tuple[Row, ...]
+    differences: tuple[Difference, ...] = ()
+
+
+def _keys(entry: dict, where: str, required: set[str], optional: set[str] = frozenset()) -> None:
+    if not isinstance(entry, dict):
+        raise SpecError(f"{where}: expected a table of keys")
+    missing, unknown = required - entry.keys(), entry.keys() - required - optional
+    if missing:
+        raise SpecError(f"{where}: missing {', '.join(sorted(missing))}")
+    if unknown:
+        raise SpecError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}")
+
+
+def _text(entry: dict, key: str, where: str) -> str:
+    value = entry[key]
+    if not isinstance(value, str) or not value:
+        raise SpecError(f"{where}: {key} must be a non-empty string")
+    return value
+
+
+def _row(entry: dict, where: str) -> Row:
+    _keys(entry, where, {"name", "label", "evaluations"}, {"scenario", "seeds"})
+    chosen = None
+    if "seeds" in entry:
+        try:
+            chosen = tuple(parse_seeds(_text(entry, "seeds", where)))
+        except SweepError as e:
+            raise SpecError(f"{where}: {e}") from None
+    scenario = _text(entry, "scenario", where) if "scenario" in entry else None
+    return Row(_text(entry, "name", where), _text(entry, "label", where), Path(_text(entry, "evaluations", where)),
+               scenario, chosen)  # fmt: skip
+
+
+def _difference(entry: dict, where: str, names: set[str]) -> Difference:
+    _keys(entry, where, {"a", "b", "group", "paired"})
+    a, b, group = (_text(entry, k, where) for k in ("a", "b", "group"))
+    for name in (a, b):
+        if name not in names:
+            raise SpecError(f"{where}: {name!r} is not a row of this table ({', '.join(sorted(names))})")
+    if group not in GROUPS:
+        raise SpecError(f"{where}: group {group!r} is not one of {', '.join(GROUPS)}")
+    if not isinstance(entry["paired"], bool):
+        raise SpecError(f"{where}: paired must be true or false")
+    return Difference(a, b, group, entry["paired"])
+
+
+def load_spec(path: Path) -> list[Table]:
+    """The tables of a spec file (SpecError naming what is wrong)."""
+    try:
+        doc = tomllib.loads(path.read_text())
+    except OSError as e:
+        raise SpecError(f"cannot read {path}: {e.strerror or e}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise SpecError(f"{path} is not TOML: {e}") from None
+    _keys(doc, str(path), {"table"})
+    if not isinstance(doc["table"], list) or not doc["table"]:
+        raise SpecError(f"{path}: expected one [[table]] or more")
+    tables, ids = [], set()
+    for i, entry in enumerate(doc["table"], 1):
+        where = f"{path}: table {i}"
+        _keys(entry, where, {"id", "title", "groups", "row"}, {"difference"})
+        tid = _text(entry, "id", where)
+        if tid in ids:
+            raise SpecError(f"{where}: id {tid!r} is used twice")
+        ids.add(tid)
+        groups = entry["groups"]
+        if not isinstance(groups, list) or not groups or any(g not in GROUPS for g in groups):
+            raise SpecError(f"{where}: groups must be a list of {', '.join(GROUPS)}")
+        if not isinstance(entry["row"], list) or not entry["row"]:
+            raise SpecError(f"{where}: expected one [[table.row]] or more")
+        rows = [_row(r, f"{where}, row {j}") for j, r in enumerate(entry["row"], 1)]
+        names = [r.name for r in rows]
+        if len(set(names)) != len(names):
+            raise SpecError(f"{where}: two rows share a name")
+        diffs = entry.get("difference", [])
+        if not isinstance(diffs, list):
+            raise SpecError(f"{where}: difference must be [[table.difference]] entries")
+        differences = [_difference(d, f"{where}, difference {j}", set(names)) for j, d in enumerate(diffs, 1)]
+        tables.append(Table(tid, _text(entry, "title", where), tuple(groups), tuple(rows), tuple(differences)))
+    return tables
+
+
+@dataclasses.dataclass(frozen=True)
+class Seeds:
+    """One row's runs: their seeds and each group's final success per seed (seed order)."""
+
+    seeds: tuple[int, ...]
+    success: dict[str, np.ndarray]
+
+
+def read_row(row: Row) -> Seeds:
+    """The row's runs from its evaluations file, filtered by scenario and seeds, in seed order."""
+    try:
+        records = json.loads(row.evaluations.read_text())
+    except OSError as e:
+        raise SpecError(f"row {row.name}: cannot read {row.evaluations}: {e.strerror or e}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise SpecError(f"row {row.name}: {row.evaluations} is not JSON: {e}") from None
+    picked = []
+    for r in records:
+        try:
+            config = config_from_json(Path(r["run"]))
+        except (OSError, KeyError, TypeError, ValueError) as e:
+            raise SpecError(f"row {row.name}: a run of {row.evaluations} has no readable config.json ({e})") from None
+        if (row.scenario is None or config.scenario == row.scenario) and (
+            row.seeds is None or config.seed in row.seeds
+        ):
+            picked.append((config.seed, r))
+    if not picked:
+        raise SpecError(
+            f"row {row.name}: {row.evaluations} has no run of scenario {row.scenario} and seeds {row.seeds}"
+        )
+    picked.sort(key=lambda item: item[0])
+    chosen = [s for s, _ in picked]
+    if len(set(chosen)) != len(chosen):
+        raise SpecError(f"row {row.name}: two runs have the same seed; name a scenario")
+    if row.seeds is not None and set(row.seeds) - set(chosen):
+        missing = sorted(set(row.seeds) - set(chosen))
+        raise SpecError(f"row {row.name}: {row.evaluations} has no run of seed(s) {missing}")
+    try:
+        success = {g: np.array([r[g]["success"] for _, r in picked], float) for g in GROUPS if g in picked[0][1]}
+    except (KeyError, TypeError) as e:
+        raise SpecError(f"row {row.name}: a record of {row.evaluations} lacks a group's success ({e})") from None
+    return Seeds(tuple(chosen), success)
+
+
+def difference(d: Difference, data: dict[str, Seeds]) -> stats.Difference:
+    """a − b in d.group: PAIRED over the seeds both rows have, or DIFF over each row's seeds."""
+    a, b = data[d.a], data[d.b]
+    for name, s in ((d.a, a), (d.b, b)):
+        if d.group not in s.success:
+            raise SpecError(f"difference {d.a} − {d.b}: row {name} has no {d.group} group")
+    if not d.paired:
+        return stats.compare([a.success[d.group]], [b.success[d.group]])
+    common = sorted(set(a.seeds) & set(b.seeds))
+    if not common:
+        raise SpecError(f"difference {d.a} − {d.b} is paired but the rows share no seed")
+    pick = lambda s: s.success[d.group][[s.seeds.index(k) for k in common]]  # noqa: E731
+    return stats.compare_paired([pick(a)], [pick(b)])
+
+
+def _row_lines(table: Table, group: str, data: dict[str, Seeds], summed: dict[str, dict[str, float]]) -> list[str]:
+    lines = [
+        f"| {group} group: configuration | seeds | success per seed (re-evaluated) | mean [MEAN] | IQM | worst seed |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in table.rows:
+        s = data[row.name]
+        if group not in s.success:
+            continue
+        x, m = s.success[group], summed[row.name]
+        worst = int(np.argmin(x))
+        seeds = (
+            f"{s.seeds[0]}–{s.seeds[-1]}"
+            if list(s.seeds) == list(range(s.seeds[0], s.seeds[-1] + 1))
+            else ", ".join(map(str, s.seeds))
+        )
+        lines.append(
+            f"| {row.label} | {seeds} | {' / '.join(f'{v:.2f}' for v in x)} "
+            f"| {m['mean']:.3f} [{m['ci_low']:.3f}, {m['ci_high']:.3f}] | {m['iqm']:.3f} "
+            f"| s{s.seeds[worst]} {x[worst]:.3f} |"
+        )
+    return lines
+
+
+def render_table(table: Table) -> str:
+    """One table's Markdown: a block per group, then its differences with p, BH and Holm."""
+    data = {row.name: read_row(row) for row in table.rows}
+    out = [f"## {table.title}", "", f'<a id="{table.id}"></a>', ""]
+    for row in table.rows:
+        where = f" (scenario {row.scenario})" if row.scenario else ""
+        out.append(f"- {row.label}: `{row.evaluations}`{where}")
+    out.append("")
+    for group in table.groups:
+        present = {r.name: data[r.name].success[group] for r in table.rows if group in data[r.name].success}
+        out += [*_row_lines(table, group, data, seed_summary.summaries(present, apart=True)), ""]
+    if table.differences:
+        results = [difference(d, data) for d in table.differences]
+        p = [r.p for r in results]
+        bh, holm = stats.bh(p), stats.holm(p)
+        label = {r.name: r.label for r in table.rows}
+        out += [
+            f"Differences (family: these {len(results)}, for BH and Holm):",
+            "",
+            "| a − b | group | seeds | a − b [interval] | method | p | BH | Holm |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for d, r, q, h in zip(table.differences, results, bh, holm):
+            n = f"{r.n} pairs" if d.paired else f"{len(data[d.a].seeds)} vs {len(data[d.b].seeds)}"
+            out.append(
+                f"| {label[d.a]} − {label[d.b]} | {d.group} | {n} | {r.text('+.3f')} "
+                f"| {'PAIRED' if d.paired else 'DIFF'} | {stats.p_text(r.p)} | {stats.p_text(q)} | {stats.p_text(h)} |"
+            )
+        out.append("")
+    return "\n".join(out)
+
+
+def render(tables: list[Table], spec: Path) -> str:
+    """The whole report: every table, then the methods its intervals name."""
+    head = [
+        "# Seed tables",
+        "",
+        f"Rendered by `python -m sweeps.seeds {spec} --out <this file>` from the evaluations its spec names;",
+        "the docs quote these tables. Every success is a final policy re-evaluated on fresh episodes.",
+        "",
+        f"- MEAN: {stats.MEAN.caption()}.",
+        f"- DIFF: {stats.DIFF.caption()}.",
+        f"- PAIRED: {stats.PAIRED.caption()} (seed k starts from the same networks in both rows).",
+        "- p: against 0; BH (Benjamini-Hochberg) and Holm adjust it over the table's differences.",
+        "",
+    ]
+    return "\n".join(head + [render_table(t) for t in tables])
+
+
+def main(argv: list[str] | None = None) -> int:
+    """sweeps.seeds; Ctrl-C or SIGTERM: exit 130 and one line on stderr (kuka_mjx.stop)."""
+    return stop.command("sweeps.seeds", lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
+    p = cli.Parser(prog="sweeps.seeds", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("spec", type=Path, help="the tables' spec (TOML), e.g. docs/seeds.toml")
+    p.add_argument("--out", type=Path, help="write the report here (default: print it)")
+    args = p.parse_args(argv)
+    try:
+        text = render(load_spec(args.spec), args.spec)
+    except SpecError as e:
+        print(f"sweeps.seeds: {e}", file=sys.stderr)
+        return 2
+    if args.out is None:
+        print(text)
+        return 0
+    try:
+        write_atomic(args.out, text + "\n")
+    except OSError as e:
+        print(f"sweeps.seeds: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,162 @@
+"""sweeps.seeds (kuka_mjx.study.seed_tables): the docs' seed tables rendered from a spec."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kuka_mjx.study import seed_tables, stats
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _evaluations(tmp_path: Path, name: str, runs: dict[tuple[str, int], tuple[float, float]]) -> Path:
+    """An evaluate --json file: one record per (scenario, seed), its (clean, perturbed) success."""
+    records = []
+    for (scenario, seed), (clean, perturbed) in runs.items():
+        run = tmp_path / name / f"{scenario}-s{seed}"
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"config": {"scenario": scenario, "seed": seed}}))
+        records.append({"run": str(run), "clean": {"success": clean}, "perturbed": {"success": perturbed}})
+    path = tmp_path / f"{name}.json"
+    path.write_text(json.dumps(records))
+    return path
+
+
+def _spec(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture
+def files(tmp_path):
+    rng = np.random.default_rng(0)
+    base = rng.uniform(0.3, 0.5, 10)
+    # plain: seeds 0-9 of OF5 (and OV5 runs the row must leave out); method: seeds 4-0 in the file,
+    # each +0.3 over plain's same seed on the perturbed group, clean equal.
+    plain = _evaluations(tmp_path, "plain", {("OF5", k): (0.9, float(base[k])) for k in range(10)}
+                         | {("OV5", k): (0.1, 0.1) for k in range(3)})  # fmt: skip
+    method = _evaluations(tmp_path, "method", {("OF5", k): (0.9, float(base[k]) + 0.3) for k in reversed(range(5))})
+    return tmp_path, plain, method, base
+
+
+def _table(plain: Path, method: Path, paired: str = "true", seeds: str = "") -> str:
+    return f"""
+[[table]]
+id = "t"
+title = "a table"
+groups = ["clean", "perturbed"]
+[[table.row]]
+name = "plain"
+label = "plain policy"
+evaluations = "{plain}"
+scenario = "OF5"
+{seeds}
+[[table.row]]
+name = "method"
+label = "the method"
+evaluations = "{method}"
+[[table.difference]]
+a = "method"
+b = "plain"
+group = "perturbed"
+paired = {paired}
+[[table.difference]]
+a = "method"
+b = "plain"
+group = "clean"
+paired = {paired}
+"""
+
+
+def test_rows_read_their_scenario_and_seeds_and_the_paired_difference_uses_the_shared_seeds(files):
+    tmp_path, plain, method, base = files
+    tables = seed_tables.load_spec(_spec(tmp_path, _table(plain, method)))
+    data = {r.name: seed_tables.read_row(r) for r in tables[0].rows}
+    assert data["plain"].seeds == tuple(range(10))  # OV5's runs left out
+    assert data["method"].seeds == tuple(range(5))  # sorted by seed, whatever the file's order
+    np.testing.assert_allclose(data["plain"].success["perturbed"], base)
+    d = seed_tables.difference(tables[0].differences[0], data)
+    assert d.method == stats.PAIRED and d.n == 5  # the 5 seeds both rows have
+    assert d.value == pytest.approx(0.3) and d.low > 0.2 and d.high < 0.4  # every pair differs by 0.3
+    text = seed_tables.render_table(tables[0])
+    assert "| method − plain" not in text and "| the method − plain policy | perturbed | 5 pairs | +0.300 [" in text
+    assert "| PAIRED |" in text and "family: these 2" in text
+    worst = int(np.argmin(base))
+    assert f"| s{worst} {base[worst]:.3f} |" in text  # the worst seed, named
+
+
+def test_an_unpaired_difference_reads_every_seed_of_each_row_and_a_seeds_filter_keeps_its_seeds(files):
+    tmp_path, plain, method, base = files
+    tables = seed_tables.load_spec(_spec(tmp_path, _table(plain, method, paired="false", seeds='seeds = "0,2-3"')))
+    data = {r.name: seed_tables.read_row(r) for r in tables[0].rows}
+    assert data["plain"].seeds == (0, 2, 3)
+    d = seed_tables.difference(tables[0].differences[0], data)
+    assert d.method == stats.DIFF
+    assert d.value == pytest.approx(np.mean(base[:5]) + 0.3 - np.mean(base[[0, 2, 3]]))
+    assert "| 5 vs 3 |" in seed_tables.render_table(tables[0])
+
+
+def test_a_rows_interval_is_the_same_in_every_table(files):
+    tmp_path, plain, method, _ = files
+    alone = seed_tables.render_table(seed_tables.load_spec(_spec(tmp_path, _table(plain, method)))[0])
+    ten = _evaluations(
+        tmp_path, "ten", {("OF5", k): (0.5 + k / 20, 0.9 - k / 50) for k in range(10)}
+    )  # plain's seed count
+    other = f'[[table.row]]\nname = "other"\nlabel = "another row"\nevaluations = "{ten}"\n'
+    beside = _table(plain, method).replace("[[table.difference]]", other + "[[table.difference]]", 1)
+    with_other = seed_tables.render_table(seed_tables.load_spec(_spec(tmp_path, beside))[0])
+    rows = [line for line in alone.splitlines() if line.startswith("| plain policy |")]
+    assert len(rows) == 2 and set(rows) <= set(with_other.splitlines())  # a row beside it moves nothing
+
+
+@pytest.mark.parametrize(
+    "mutate, message",
+    [
+        (lambda t: t.replace('group = "clean"', 'group = "neither"'), "group 'neither' is not one of"),
+        (lambda t: t.replace('a = "method"', 'a = "nobody"', 1), "'nobody' is not a row of this table"),
+        (lambda t: t.replace('title = "a table"', 'title = "a table"\ncolour = "red"'), "unknown key(s) colour"),
+        (lambda t: t.replace('scenario = "OF5"', 'scenario = "IF5"'), "has no run of scenario IF5"),
+        (lambda t: t.replace("paired = true", 'paired = "yes"', 1), "paired must be true or false"),
+        (lambda t: t + "[[table", "is not TOML"),
+        (lambda t: t.replace('name = "method"', 'name = "plain"'), "two rows share a name"),
+    ],
+)
+def test_a_bad_spec_is_one_line_and_exit_2(files, capsys, mutate, message):
+    tmp_path, plain, method, _ = files
+    spec = _spec(tmp_path, mutate(_table(plain, method)))
+    assert seed_tables.main([str(spec)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("sweeps.seeds: ") and message in err and err.count("\n") == 1
+
+
+def test_a_missing_spec_or_evaluations_file_is_exit_2(files, capsys):
+    tmp_path, plain, method, _ = files
+    assert seed_tables.main([str(tmp_path / "none.toml")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    spec = _spec(tmp_path, _table(plain, tmp_path / "gone.json"))
+    assert seed_tables.main([str(spec)]) == 2
+    assert "row method: cannot read" in capsys.readouterr().err
+
+
+def test_out_writes_the_report_with_the_methods_named(files):
+    tmp_path, plain, method, _ = files
+    out = tmp_path / "SEEDS.md"
+    assert seed_tables.main([str(_spec(tmp_path, _table(plain, method))), "--out", str(out)]) == 0
+    text = out.read_text()
+    for m in (stats.MEAN, stats.DIFF, stats.PAIRED):
+        assert m.caption() in text
+
+
+def test_the_committed_spec_reads_every_row_it_names(monkeypatch):
+    # docs/seeds.toml is what docs/SEEDS.md is rendered from: every row's runs are still committed.
+    monkeypatch.chdir(ROOT)  # its paths are relative to the repository root, as evaluate --json wrote them
+    tables = seed_tables.load_spec(Path("docs/seeds.toml"))
+    assert {t.id for t in tables} >= {"learner", "of5-methods", "history-of-ov"}
+    for t in tables:
+        for row in t.rows:
+            assert len(seed_tables.read_row(row).seeds) >= 5, row.name
