@@ -8,6 +8,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 # A report is a file some command renders (DOSE.md, REPORT.md, SEEDS.md, TRANSFER.md, BUDGETS.md:
 # an upper-case name); prose is README.md and every other Markdown file under docs/.
@@ -37,3 +39,48 @@ def test_every_interval_the_prose_quotes_is_in_a_report():
     for page in PROSE:
         missing = sorted(" ".join(q) for q in _figures(page.read_text()) - printed)
         assert not missing, f"{page.relative_to(ROOT)} quotes intervals no report prints: {missing}"
+
+
+VERDICTS = ("not reproduced", "reproduced", "partly", "undecided", "not tested")  # "not reproduced" first
+CLAIM_ROW = re.compile(r"^\| (C\d+) \|.*\| \*\*([a-z ]+)\*\* \| [a-z ]+ \| [a-z ]+ \|$", re.M)
+
+
+def _report_verdicts(report: str) -> dict[str, str]:
+    """Each claim's verdict after BH, from a study report's claims table (its bold column)."""
+    text = (ROOT / report).read_text()
+    return dict(CLAIM_ROW.findall(text[text.index("## Claims") :]))
+
+
+def _listed_verdicts(sentence: str) -> dict[str, str]:
+    """'C1, C2 and C10 reproduced; C4 and C5 partly; ...' as {claim: verdict}."""
+    out = {}
+    for part in sentence.split(";"):
+        verdict = next(v for v in VERDICTS if part.rstrip(" .").endswith(v))
+        out |= dict.fromkeys(re.findall(r"C\d+", part), verdict)
+    return out
+
+
+# (page, the words that open its list of verdicts, the report the list is from)
+VERDICT_LISTS = (
+    ("README.md", "Verdicts (BH):", "docs/study/REPORT.md"),
+    ("docs/results.md", "Verdicts there (BH):", "docs/study-code/REPORT.md"),
+    ("docs/study-code/README.md", "The report's verdicts on this set (after BH):", "docs/study-code/REPORT.md"),
+)
+
+
+@pytest.mark.parametrize("page, opening, report", VERDICT_LISTS)
+def test_the_verdicts_a_page_lists_are_its_reports(page, opening, report):
+    flat = re.sub(r"\s+", " ", (ROOT / page).read_text())
+    start = flat.index(opening) + len(opening)
+    sentence = flat[start : flat.index("undecided", start) + len("undecided")]
+    listed, reported = _listed_verdicts(sentence), _report_verdicts(report)
+    assert len(reported) == 13, f"{report}: the claims table was not found"
+    assert listed == reported, f"{page} lists other verdicts than {report}"
+
+
+def test_the_results_pages_verdict_table_is_the_studys():
+    # docs/results.md's table of docs/study's verdicts: one row per verdict, its claims first in each item
+    text = (ROOT / "docs/results.md").read_text()
+    rows = re.findall(r"^\| (reproduced|partly|not reproduced|undecided) \| (.*) \|$", text, re.M)
+    listed = {c: v for v, items in rows for c in re.findall(r"(?:^|; )(C\d+)\b", items)}
+    assert listed == _report_verdicts("docs/study/REPORT.md")
