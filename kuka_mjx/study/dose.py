@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -35,6 +36,7 @@ import numpy as np
 
 from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
+from kuka_mjx.envs.reach_config import ReachConfig
 from kuka_mjx.runs.cache import enable_compilation_cache
 from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
@@ -91,6 +93,30 @@ def _offsets_text(results: Path) -> str:
     )
 
 
+def _observation_text(results: Path) -> str:
+    """A sentence naming the grid runs (not the controls, which name theirs: study/controls.py) whose
+    policy observes more than the paper's 9 values, or "" where none does."""
+    runs = [r for r in grid_runs(results) if parse_run(r.name).control is None]
+    seen: dict[str, list[str]] = {}
+    for r in runs:
+        observation = config_from_json(r).env.observation
+        if observation != ReachConfig.observation:
+            seen.setdefault(observation, []).append(r.name)
+    if not seen:
+        return ""
+    parts = [f"`{o}` in {len(names)} ({', '.join(_families(names))})" for o, names in sorted(seen.items())]
+    return (
+        f" Observation other than the paper's in {sum(map(len, seen.values()))} of the {len(runs)} grid runs: "
+        + "; ".join(parts)
+        + " (TrainConfig.observation)."
+    )
+
+
+def _families(names: list[str]) -> list[str]:
+    """Run names without their seed, each once: EF30-m0.1-s0, EF30-m0.1-s1 -> EF30-m0.1."""
+    return list(dict.fromkeys(re.sub(r"-s[0-9]+$", "", n) for n in names))
+
+
 def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     """The text of RESULTS/DOSE.md; the phase maps are written beside it unless `figures` is False."""
     base, every = cells(results)
@@ -114,7 +140,9 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         f"in log magnitude, first falls {BREAK_DROP} below base's, seed-paired; interval: {stats.CROSSING.caption()}. "
         f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state; at 1.00 the "
         f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "
-        f"its episodes, every robot under the error; interval: {stats.RATE.caption()}." + _offsets_text(results),
+        f"its episodes, every robot under the error; interval: {stats.RATE.caption()}."
+        + _offsets_text(results)
+        + _observation_text(results),
         "",
     ]
     for kind in sorted({k for k, _ in rows}):

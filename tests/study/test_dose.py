@@ -107,6 +107,18 @@ def test_the_report_says_which_runs_give_each_robot_its_own_offsets(tmp_path):
     assert "Per-robot offsets in 3 of the 6 runs" in dose.render(tmp_path, reps=200, figures=False)
 
 
+def test_the_report_says_which_grid_runs_observe_more_than_the_papers_values(tmp_path):
+    runs = {f"base-s{k}": (0.97, math.nan) for k in range(3)} | {f"EF30-m0.1-s{k}": (0.5, 0.3) for k in range(3)}
+    _write(tmp_path, runs)
+    assert "Observation other" not in dose.render(tmp_path, reps=200, figures=False)
+    for k in range(2):
+        path = tmp_path / f"EF30-m0.1-s{k}" / "config.json"
+        seen = TrainConfig.of(scenario="EF30", robots=30, seed=k, observation="calibration")
+        path.write_text(json.dumps(run_io.config_to_json(seen)))
+    text = dose.render(tmp_path, reps=200, figures=False)
+    assert "Observation other than the paper's in 2 of the 6 grid runs: `calibration` in 2 (EF30-m0.1)" in text
+
+
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys):
     for argv, message in ((["report", str(tmp_path / "nope")], "not a directory"),
                           (["report", str(tmp_path)], "no grid run"),
