@@ -84,3 +84,18 @@ def test_the_results_pages_verdict_table_is_the_studys():
     rows = re.findall(r"^\| (reproduced|partly|not reproduced|undecided) \| (.*) \|$", text, re.M)
     listed = {c: v for v, items in rows for c in re.findall(r"(?:^|; )(C\d+)\b", items)}
     assert listed == _report_verdicts("docs/study/REPORT.md")
+
+
+# A p-value the prose quotes: "p 0.012", "p against −0.05 is 0.028", "BH 0.29", "Holm p 0.035".
+P_VALUE = re.compile(r"\b(?:p|BH|Holm|Holm p) (?:against \S+ )?(?:is |of )?(\d+(?:\.\d+)?(?:e-\d+)?)\b")
+REPORT_NUMBER = re.compile(r"(?<![\d.])\d+(?:\.\d+)?(?:e-\d+)?")
+
+
+def test_every_p_value_the_prose_quotes_is_a_number_a_report_prints():
+    # Looser than the intervals' test (a p-value is not tied to its row here), but a p-value
+    # typed, rounded differently or left over from an earlier rendering is caught.
+    printed = set().union(*(REPORT_NUMBER.findall(p.read_text()) for p in REPORTS))
+    for page in PROSE:
+        flat = re.sub(r"\s+", " ", page.read_text())
+        missing = sorted({m.group(1) for m in P_VALUE.finditer(flat)} - printed)
+        assert not missing, f"{page.relative_to(ROOT)} quotes p-values no report prints: {missing}"
