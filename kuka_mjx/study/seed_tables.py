@@ -187,9 +187,8 @@ def read_row(row: Row) -> Seeds:
         ):
             picked.append((config.seed, r))
     if not picked:
-        raise SpecError(
-            f"row {row.name}: {row.evaluations} has no run of scenario {row.scenario} and seeds {row.seeds}"
-        )
+        which = f"scenario {row.scenario or 'any'}, seeds {'any' if row.seeds is None else list(row.seeds)}"
+        raise SpecError(f"row {row.name}: {row.evaluations} has no run of {which}")
     picked.sort(key=lambda item: item[0])
     chosen = [s for s, _ in picked]
     if len(set(chosen)) != len(chosen):
