@@ -38,7 +38,7 @@ from kuka_mjx import cli, stop, validate
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.reach_config import ReachConfig
 from kuka_mjx.runs.cache import enable_compilation_cache
-from kuka_mjx.runs.config import RunError, config_from_json
+from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import dose_budgets, dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
@@ -80,28 +80,26 @@ def _unit(kind: str) -> str:
     return pert.KIND_BY_NAME[kind].unit
 
 
-def _offsets_text(results: Path) -> str:
-    """A sentence naming the runs whose perturbed robots each carry their own signs (TrainConfig.offsets),
-    or "" where every run's robots of a term are alike (the paper's)."""
-    runs = grid_runs(results)
-    own = [r for r in runs if config_from_json(r).offsets != pert.DEFAULT_OFFSETS]
+def _offsets_text(configs: dict[str, TrainConfig]) -> str:
+    """A sentence naming the runs (`configs`: each grid run's, by name) whose perturbed robots each
+    carry their own signs (TrainConfig.offsets), or "" where every run's robots of a term are alike."""
+    own = [name for name, c in configs.items() if c.offsets != pert.DEFAULT_OFFSETS]
     if not own:
         return ""
     return (
-        f" Per-robot offsets in {len(own)} of the {len(runs)} runs: each element an error hits is ±m, its sign "
+        f" Per-robot offsets in {len(own)} of the {len(configs)} runs: each element an error hits is ±m, its sign "
         "fixed by the robot's index (perturbations.offset_signs), so the perturbed robots differ from each other."
     )
 
 
-def _observation_text(results: Path) -> str:
+def _observation_text(configs: dict[str, TrainConfig]) -> str:
     """A sentence naming the grid runs (not the controls, which name theirs: study/controls.py) whose
     policy observes more than the paper's 9 values, or "" where none does."""
-    runs = [r for r in grid_runs(results) if parse_run(r.name).control is None]
+    runs = {name: c for name, c in configs.items() if parse_run(name).control is None}
     seen: dict[str, list[str]] = {}
-    for r in runs:
-        observation = config_from_json(r).env.observation
-        if observation != ReachConfig.observation:
-            seen.setdefault(observation, []).append(r.name)
+    for name, c in runs.items():
+        if c.env.observation != ReachConfig.observation:
+            seen.setdefault(c.env.observation, []).append(name)
     if not seen:
         return ""
     parts = [f"`{o}` in {len(names)} ({', '.join(_families(names))})" for o, names in sorted(seen.items())]
@@ -130,6 +128,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         {(c.kind, c.count, c.magnitude, c.control, g): c.success[g] for c in every for g in GROUPS}, reps
     )
     base_est = stats.estimates({"base": np.array([base[k] for k in sorted(base)])}, reps)["base"]["mean"]
+    configs = {r.name: config_from_json(r) for r in grid_runs(results)}  # read once for the header's notes
     out = [
         f"# Dose-response: {results.name}",
         "",
@@ -141,8 +140,8 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         f"Scripted limit (envs/scripted.py: a controller that knows its error and the true state; at 1.00 the "
         f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "
         f"its episodes, every robot under the error; interval: {stats.RATE.caption()}."
-        + _offsets_text(results)
-        + _observation_text(results),
+        + _offsets_text(configs)
+        + _observation_text(configs),
         "",
     ]
     for kind in sorted({k for k, _ in rows}):

@@ -338,8 +338,8 @@ def _render(p: cli.Parser, out: Path) -> int:
     path = out / "transfer.json"
     try:
         state = json.loads(path.read_text())
-        rows, _, _ = cells(state)
-        text = to_markdown(state)
+        rows = _by_row(state)  # to_markdown bootstraps every cell: once, and only for a matrix with runs
+        text = to_markdown(state) if rows else ""
     except FileNotFoundError:
         p.error(f"{path} does not exist: give RESULTS to evaluate a matrix first")
     except (OSError, ValueError, TypeError, KeyError, IndexError) as e:  # bad JSON and bad UTF-8 included
