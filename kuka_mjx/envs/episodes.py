@@ -6,6 +6,10 @@ robot under its own perturbation (the groups follow its `perturbed` flags), with
 no auto-reset: an episode ends once, at success, at the time limit or when its state turns
 non-finite. `act(state)` maps the batch's state to its actions: a policy reads `state.obs`, a
 privileged controller may read the simulator (`state.info`, `state.pipeline_state`).
+
+An observation that remembers the last episode (the task's `memory_fields`: "last-reach") would
+see nothing in a fresh one, which no robot in training does after its first: each robot then plays
+one unscored episode first and the scored one starts from what it left.
 """
 
 from __future__ import annotations
@@ -30,26 +34,7 @@ def run_episodes(
     groups (nan for a group without robots), over `episodes` episodes per robot."""
     copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations)
     batch = RobotBatch(env, copies)
-    state = batch.reset(rng)
-    zeros = jnp.zeros(batch.num_robots)
-    max_steps = env.config.max_episode_steps
-
-    def cond(c: tuple[Any, ...]) -> jax.Array:
-        _, active, *_, t = c
-        return (active.sum() > 0) & (t < max_steps)
-
-    def body(c: tuple[Any, ...]) -> tuple[Any, ...]:
-        state, active, score, length, success, t = c
-        state = batch.step(state, act(state))
-        reward = jnp.nan_to_num(state.reward, nan=0.0)
-        score = score + active * reward
-        length = length + active
-        success = jnp.maximum(success, active * state.metrics["success"])
-        active = active * (1.0 - state.done) * jnp.isfinite(state.obs).all(-1)
-        return state, active, score, length, success, t + 1
-
-    init = (state, jnp.ones_like(zeros), zeros, zeros, zeros, jnp.zeros((), jnp.int32))
-    _, _, score, length, success, _ = jax.lax.while_loop(cond, body, init)
+    score, length, success, _ = _play(batch, scored_start(batch, rng, act), act, ())
     out: dict[str, jax.Array] = {}
     for group, mask in batch.group_masks().items():
         m = mask.astype(jnp.float32)
@@ -64,3 +49,47 @@ def run_episodes(
         out[f"{group}_success"] = mean(success)
         out[f"{group}_length"] = mean(length)
     return out
+
+
+def scored_start(batch: RobotBatch, rng: jax.Array, act: Act) -> State:
+    """The state a scored episode starts from: a fresh reset, or, for an observation that remembers
+    the last episode (the task's `memory_fields`), a fresh reset observing what one unscored
+    episode of `act` left."""
+    state = batch.reset(rng)
+    task = batch.unwrapped
+    if not task.memory_fields:
+        return state
+    *_, left = _play(batch, state, act, task.memory_fields)
+    state = batch.reset(jax.random.fold_in(rng, 1))
+    info = {**state.info, **left}
+    return state.replace(info=info, obs=task.with_memory(state.obs, info))
+
+
+def _play(
+    batch: RobotBatch, state: State, act: Act, memory: tuple[str, ...]
+) -> tuple[jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One episode per robot from `state`: each robot's score, length and success, and the
+    `memory` fields of its info as the step that ended its episode left them."""
+    zeros = jnp.zeros(batch.num_robots)
+    max_steps = batch.unwrapped.config.max_episode_steps
+
+    def cond(c: tuple[Any, ...]) -> jax.Array:
+        _, active, *_, t = c
+        return (active.sum() > 0) & (t < max_steps)
+
+    def body(c: tuple[Any, ...]) -> tuple[Any, ...]:
+        state, active, score, length, success, left, t = c
+        state = batch.step(state, act(state))
+        reward = jnp.nan_to_num(state.reward, nan=0.0)
+        score = score + active * reward
+        length = length + active
+        success = jnp.maximum(success, active * state.metrics["success"])
+        ends = active * state.done > 0  # a finished robot goes on stepping: keep what its last step left
+        left = {k: jnp.where(ends.reshape(-1, *(1,) * (v.ndim - 1)), state.info[k], v) for k, v in left.items()}
+        active = active * (1.0 - state.done) * jnp.isfinite(state.obs).all(-1)
+        return state, active, score, length, success, left, t + 1
+
+    left = {k: state.info[k] for k in memory}
+    init = (state, jnp.ones_like(zeros), zeros, zeros, zeros, left, jnp.zeros((), jnp.int32))
+    _, _, score, length, success, left, _ = jax.lax.while_loop(cond, body, init)
+    return score, length, success, left

@@ -53,7 +53,7 @@ from kuka_mjx.envs.reach import (
     reward_fn,
     yaw_quat,
 )
-from kuka_mjx.envs.reach_config import CALIBRATION_SIZE, OBS_SIZE, ReachConfig
+from kuka_mjx.envs.reach_config import CALIBRATION_SIZE, LAST_REACH_SIZE, OBS_SIZE, ReachConfig
 from kuka_mjx.envs.reach_observation import calibration_reading, observation_of, observe
 
 
@@ -124,6 +124,8 @@ class MujocoReach:
         self.action_history = np.zeros((pert.MAX_DELAY + 1, self.config.action_size))
         self.last_sensed = np.zeros(OBS_SIZE)  # the "history" observation's previous sensed values
         self.calibration = np.zeros(CALIBRATION_SIZE)  # the "calibration" observation's reading of this episode
+        # The "last-reach" observation's reading, kept across resets: zero until the first reach ends.
+        self.last_reach = np.zeros(LAST_REACH_SIZE)
         self.reset()
 
     @property
@@ -230,13 +232,18 @@ class MujocoReach:
         truncated = not success and self.steps >= cfg.max_episode_steps
         info = {"distance": distance, "success": success, "truncated": truncated, "steps": self.steps}
         obs, self.obs_history = delay_line(self.obs_history, self._observe(), p.obs_delay, self.steps, np)
-        return self._augment(obs, sent), float(reward), success or truncated, info
+        obs = self._augment(obs, sent)
+        if cfg.observation == "last-reach" and (success or truncated):  # the next episode observes this reach's end
+            noise = cfg.calibration_noise * self.rng.standard_normal(LAST_REACH_SIZE)
+            self.last_reach = calibration_reading(self.fingertip, self._believed()["fingertip_pos"], noise)
+        return obs, float(reward), success or truncated, info
 
     def _augment(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
         """The observation of the task's kind (reach_observation.observation_of), from the `sensed` values."""
         last = self.last_sensed if self.steps else sensed  # at a reset: nothing moved yet
         self.last_sensed = sensed
-        return observation_of(self.config, sensed, sent, last, self.perturbation, np, self.calibration)
+        reading = self.last_reach if self.config.observation == "last-reach" else self.calibration
+        return observation_of(self.config, sensed, sent, last, self.perturbation, np, reading)
 
     def _believed(self) -> dict[str, np.ndarray]:
         """The poses the robot believes in: its kinematics at its readings (true angles + encoder error)."""

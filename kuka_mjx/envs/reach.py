@@ -56,6 +56,7 @@ from kuka_mjx.envs.reach_config import (
     ARM_MODELS,
     CALIBRATION_SIZE,
     JOINT_SPEEDS,
+    LAST_REACH_SIZE,
     OBS_SIZE,
     OBSERVATIONS,
     ORIGINAL_MAX_JOINT_SPEED,
@@ -129,6 +130,20 @@ class ReachEnv(Env):
         kept = {"history": ("last_sensed",), "calibration": ("calibration",)}  # an observation's own memory
         return fields + kept.get(self.config.observation, ())
 
+    @property
+    def memory_fields(self) -> tuple[str, ...]:
+        """The `state.info` entries an observation carries from one episode into the next (the
+        last reach's reading): a fresh reset zeroes them, so an evaluation that starts robots
+        afresh plays one episode before it scores (kuka_mjx.envs.episodes)."""
+        return ("last_reach",) if self.config.observation == "last-reach" else ()
+
+    def with_memory(self, obs: jax.Array, info: dict[str, Any]) -> jax.Array:
+        """`obs` of a fresh reset (one robot's or a batch's) observing what `info`'s memory fields
+        hold instead of the zeros a reset starts them at; `obs` itself when there are none."""
+        if not self.memory_fields:
+            return obs
+        return obs.at[..., OBS_SIZE:].set(info["last_reach"].astype(obs.dtype))
+
     def reset(self, rng: jax.Array) -> State:
         """A fresh episode of a clean robot: arm at home, block at a newly drawn pose."""
         return self.reset_perturbed(rng, pert.clean(OBS_SIZE))
@@ -175,10 +190,10 @@ class ReachEnv(Env):
             noise = self.config.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 1), (CALIBRATION_SIZE,))
             tip = self._true_fingertip(data, info, in_use)
             info["calibration"] = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
+        if self.memory_fields:  # no reach has ended yet (AutoReset and run_episodes carry the last one in)
+            info["last_reach"] = jnp.zeros(LAST_REACH_SIZE)
         # Nothing sent yet, nothing moved: the history's action and displacement start at zero.
-        obs = observation_of(
-            self.config, obs, jnp.zeros(self.action_size), obs, perturbation, jnp, info.get("calibration")
-        )
+        obs = observation_of(self.config, obs, jnp.zeros(self.action_size), obs, perturbation, jnp, _reading(info))
         metrics = {"distance": self._distance(data, info, in_use), "success": jnp.zeros(())}
         return State(data, obs, jnp.zeros(()), jnp.zeros(()), metrics, info)
 
@@ -228,9 +243,14 @@ class ReachEnv(Env):
             in_use["delay"], lambda: delay_line(history, obs, p.obs_delay, steps, jnp), (obs, history)
         )
         sensed = obs
-        obs = observation_of(cfg, sensed, sent, info.get("last_sensed"), p, jnp, info.get("calibration"))
+        obs = observation_of(cfg, sensed, sent, info.get("last_sensed"), p, jnp, _reading(info))
         if cfg.observation == "history":
             info["last_sensed"] = sensed
+        if self.memory_fields:  # a reach that ends is measured; the episode's own observation keeps the last one
+            noise = cfg.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 2), (LAST_REACH_SIZE,))
+            tip = self._true_fingertip(data, info, in_use)
+            reading = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
+            info["last_reach"] = jnp.where(done > 0, reading, info["last_reach"])
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
@@ -294,6 +314,11 @@ class ReachEnv(Env):
     def _distance(self, data: mjx.Data, info: dict[str, Any], in_use: dict[str, jax.Array]) -> jax.Array:
         tip = self._true_fingertip(data, info, in_use)
         return block_distance(self.config, tip, info["block_pos"], info["block_yaw"], jnp)
+
+
+def _reading(info: dict[str, Any]) -> Any:
+    """The external reading the observation carries, if any: this episode's check or the last reach's."""
+    return info.get("calibration", info.get("last_reach"))
 
 
 def _maybe(flag: jax.Array, compute: Any, otherwise: Any) -> Any:

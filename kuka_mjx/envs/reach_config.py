@@ -20,8 +20,8 @@ ActionMode = Literal["full", "xy-descend"]
 ACTION_MODES: tuple[str, ...] = ("full", "xy-descend")
 ArmModel = Literal["kinematic", "dynamic"]
 ARM_MODELS: tuple[str, ...] = ("kinematic", "dynamic")
-Observation = Literal["paper", "history", "oracle", "group", "calibration"]
-OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle", "group", "calibration")
+Observation = Literal["paper", "history", "oracle", "group", "calibration", "last-reach"]
+OBSERVATIONS: tuple[str, ...] = ("paper", "history", "oracle", "group", "calibration", "last-reach")
 # Rated joint speeds of the LBR iiwa 14 R820 (data sheet: 85, 85, 100, 75, 130, 135, 135 deg/s).
 IIWA14_MAX_JOINT_SPEED = (1.483, 1.483, 1.745, 1.309, 2.269, 2.356, 2.356)
 # The original's motors (PyBullet POSITION_CONTROL in kuka.py): maxVelocity 0.35 rad/s on every
@@ -34,6 +34,7 @@ HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation 
 ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
 GROUP_SIZE = 1  # the "group" observation's flag: 1 on a perturbed robot, 0 on a clean one
 CALIBRATION_SIZE = 3  # the "calibration" observation's reading: measured less believed fingertip, metres
+LAST_REACH_SIZE = 3  # the "last-reach" observation's reading: the same difference, at the last reach's end
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,8 +52,12 @@ class ReachConfig:
     # an external measurement (noise `calibration_noise`) places the fingertip, less where the
     # robot's kinematics place it. It reads an encoder or base error (EF/EV/BF), and nothing of
     # a command or sensing error; a fleet can make the check, so it is not privileged.
+    # "last-reach": the 9 and the same difference measured where the robot's previous reach ended
+    # (a camera watching the reaches, no check of its own): one episode late, at the pose the reach
+    # ended in, and zero until a robot's first episode ends. It is the one observation that lives
+    # across episodes (ReachEnv.memory_fields), so an evaluation plays one unscored episode first.
     observation: Observation = "paper"
-    calibration_noise: float = 0.002  # metres, sd per axis of the check's measurement (a camera's)
+    calibration_noise: float = 0.002  # metres, sd per axis of the external measurement (a camera's)
     max_episode_steps: int = 1200
     action_repeat: int = 1  # physics steps (240 Hz) per control step
     max_step: float = 0.005  # metres per step at |action| = 1 (the original's dv)
@@ -98,6 +103,7 @@ class ReachConfig:
             "oracle": ORACLE_SIZE,
             "group": GROUP_SIZE,
             "calibration": CALIBRATION_SIZE,
+            "last-reach": LAST_REACH_SIZE,
         }
         return OBS_SIZE + extra[self.observation]
 

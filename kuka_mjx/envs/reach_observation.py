@@ -4,8 +4,9 @@ the C-MuJoCo twin kuka_mjx.envs.mujoco_reach).
 `observe` gives the OBS_SIZE values the robot senses (the original's getExtendedObservation: what
 sensing errors corrupt); `observation_of` builds the observation of the config's kind from them:
 those values alone ("paper"), with the last action and the sensed displacement ("history"), with
-the robot's true errors ("oracle"), with a flag saying whether it carries an error ("group"), or
-with a calibration check of its kinematics made at the episode's start ("calibration").
+the robot's true errors ("oracle"), with a flag saying whether it carries an error ("group"), with
+a calibration check of its kinematics made at the episode's start ("calibration"), or with the same
+difference read where the robot's previous reach ended ("last-reach").
 """
 
 from __future__ import annotations
@@ -42,26 +43,27 @@ def observation_of(
     last_sensed: Any,
     p: pert.Perturbation,
     xp: Any,
-    calibration: Any = None,
+    reading: Any = None,
 ) -> Any:
     """What the policy observes, of `config.observation`'s kind, from the OBS_SIZE `sensed` values:
     them alone ("paper"), with the history (`sent`: the action the policy sent last; `last_sensed`:
     the sensed values of the step before), with the robot's true errors (`p`, "oracle"), with its
-    group (`p.perturbed`, "group"), or with the episode's `calibration` reading ("calibration")."""
+    group (`p.perturbed`, "group"), or with a `reading` of calibration_reading's: the episode's
+    check ("calibration") or the one made as the previous reach ended ("last-reach")."""
     if config.observation == "history":
         return with_history(sensed, sent, last_sensed, xp)
     if config.observation == "oracle":
         return with_oracle(sensed, p, xp)
     if config.observation == "group":
         return xp.concatenate([sensed, xp.asarray(p.perturbed, sensed.dtype).reshape(1)])
-    if config.observation == "calibration":
-        return xp.concatenate([sensed, xp.asarray(calibration, sensed.dtype)])
+    if config.observation in ("calibration", "last-reach"):
+        return xp.concatenate([sensed, xp.asarray(reading, sensed.dtype)])
     return sensed
 
 
 def calibration_reading(true_tip: Any, believed_tip: Any, noise: Any) -> Any:
-    """The "calibration" observation's reading: where an external measurement places the fingertip
-    (its true position plus `noise`), less where the robot's kinematics place it.
+    """The "calibration" and "last-reach" observations' reading: where an external measurement places
+    the fingertip (its true position plus `noise`), less where the robot's kinematics place it.
 
     Zero, to the measurement's noise, on a robot whose kinematics are right, however wrong what it
     senses (IF) or does (OF) may be; the fingertip's offset at the start pose under EF/EV/BF. A

@@ -6,7 +6,8 @@ knows which robots are clean. `AutoReset` restarts finished episodes with a fres
 block pose inside jit (Brax's stock AutoResetWrapper would restore a cached first state; what an
 episode starts afresh is the task's `episode_fields`),
 resets a robot whose state turns non-finite on its own without touching the rest of the
-batch, and keeps each robot's running episode score. Both keep Brax's `reset(rng)` /
+batch, and keeps each robot's running episode score; what an observation remembers across
+episodes (the task's `memory_fields`) carries into the new one. Both keep Brax's `reset(rng)` /
 `step(state, action)`; the perturbations are data the wrapper holds (they may be traced
 arrays, so one compiled program serves every scenario).
 """
@@ -106,9 +107,9 @@ class AutoReset(Wrapper):
             "episode_done": done,
             "nonfinite": bad,
         }
-        return nxt.replace(
-            pipeline_state=data, obs=pick(fresh.obs, nxt.obs), reward=reward, done=done, metrics=metrics, info=info
-        )
+        # A fresh episode observes what the last one left in the memory fields (the last reach's reading).
+        obs = pick(self.env.unwrapped.with_memory(fresh.obs, info), nxt.obs)
+        return nxt.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
 
 def training_env(env: Env, perturbations: pert.Perturbation) -> AutoReset:

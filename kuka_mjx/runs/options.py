@@ -69,7 +69,8 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         "displacement since the step before, so a robot can infer its own error; oracle: + its true mean "
         "command and sensing errors (privileged: an upper bound); group: + 1 if the robot carries an error, "
         "else 0 (privileged); calibration: + a check made at the episode's start, the measured less the believed "
-        "fingertip (reads encoder and base errors) (default paper)",
+        "fingertip (reads encoder and base errors); last-reach: + the same difference measured where the "
+        "robot's previous reach ended (zero before its first ends) (default paper)",
     )
     sets = "; ".join(f"{s.name}: {s.description}" for s in pert.MAGNITUDE_SETS.values())
     p.add_argument(

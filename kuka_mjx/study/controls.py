@@ -45,6 +45,12 @@ with its ablation:
                the shared run's robots and budget with the calibration observation and no extra
                robots (oversampled-calibration's ablation): whether telling the groups apart is
                enough, or the minority also needs the experience of a fleet
+  oversampled-last-reach
+               oversampled with the "last-reach" observation: the same difference, measured where
+               each robot's previous reach ended (a camera watching the reaches, no check of its
+               own), one episode late: the other source a fleet has, the outcomes of past reaches
+  shared-last-reach
+               the shared run with the last-reach observation, no extra robots (its ablation)
 
 The *all perturbed* control is a grid's count of 30, and the physical limit a scripted
 controller (kuka_mjx.envs.scripted), neither trained here.
@@ -70,6 +76,8 @@ CONTROLS: dict[str, str] = {
     "oversampled-group": "oversampled with a flag telling each robot its group (privileged: a diagnostic)",
     "oversampled-calibration": "oversampled with a calibration check of each robot's kinematics at its start pose",
     "shared-calibration": "the shared run with the calibration check, no extra robots",
+    "oversampled-last-reach": "oversampled with the check read where each robot's previous reach ended",
+    "shared-last-reach": "the shared run with the last reach's reading, no extra robots",
 }
 # The oversampled controls and the observation each trains with.
 OVERSAMPLED: dict[str, Observation | None] = {
@@ -77,9 +85,11 @@ OVERSAMPLED: dict[str, Observation | None] = {
     "oversampled-history": "history",
     "oversampled-group": "group",
     "oversampled-calibration": "calibration",
+    "oversampled-last-reach": "last-reach",
 }
 # The controls whose policy observes more than the shared run's, and what.
-OBSERVING: dict[str, Observation] = {k: v for k, v in OVERSAMPLED.items() if v} | {"shared-calibration": "calibration"}
+SHARED_OBSERVING: dict[str, Observation] = {"shared-calibration": "calibration", "shared-last-reach": "last-reach"}
+OBSERVING: dict[str, Observation] = {k: v for k, v in OVERSAMPLED.items() if v} | SHARED_OBSERVING
 
 
 class ControlError(ValueError):

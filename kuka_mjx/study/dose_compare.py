@@ -30,8 +30,12 @@ METHOD = "oversampled-history"  # study.controls: the robust method's run
 # The methods judged against the goal: the method, its ablation without the history observation,
 # which is a method in its own right (and does at least as well in these data), and the diagnostic
 # told each robot's group (privileged: what the goal would need if the groups were told apart), and
-# the calibration check a fleet could make in the flag's place, with and without the extra robots.
-METHODS = (METHOD, "oversampled", "oversampled-group", "oversampled-calibration", "shared-calibration")
+# the calibration check a fleet could make in the flag's place, with and without the extra robots, and
+# the same reading taken where the last reach ended, with and without them.
+METHODS = (
+    METHOD, "oversampled", "oversampled-group", "oversampled-calibration", "shared-calibration",
+    "oversampled-last-reach", "shared-last-reach",
+)  # fmt: skip
 # (first, second): first - second, the perturbed group, for every controlled cell that has both
 CONTRASTS = (
     ("shared", "alone"),
@@ -45,6 +49,11 @@ CONTRASTS = (
     ("oversampled-calibration", "oversampled"),  # what a calibration check adds to them
     ("shared-calibration", "shared"),  # what a calibration check alone adds to the shared run
     ("oversampled-calibration", "shared-calibration"),  # what the extra robots add to a calibrated policy
+    ("oversampled-last-reach", "oversampled"),  # what the last reach's reading adds to the extra robots
+    ("shared-last-reach", "shared"),  # what it alone adds to the shared run
+    ("oversampled-last-reach", "shared-last-reach"),  # what the extra robots add to it
+    ("oversampled-last-reach", "oversampled-calibration"),  # the last reach's reading against the check
+    ("shared-last-reach", "shared-calibration"),  # the same without the extra robots
 )
 
 
@@ -188,17 +197,23 @@ def method_tests(every: Sequence[Cell], reps: int = stats.REPS) -> list[str]:
     if not rows:
         return []
     adjusted = stats.holm([d.p for *_, d in rows])
-    own = [m for m in METHODS if m in OBSERVING]  # those observing more than the controls do
-    owners, observations = _and([m + "'s" for m in own]), _and(list(dict.fromkeys(OBSERVING[m] for m in own)))
+    ran_here = [m for m in METHODS if any(c.control == m for c in every)]
+    own = [m for m in ran_here if m in OBSERVING]  # those observing more than the controls do
+    first_layer = ""  # where the seed pairs less than every weight
+    if own:
+        owners, observations = _and([f"{m}'s" for m in own]), _and(list(dict.fromkeys(OBSERVING[m] for m in own)))
+        first_layer = (
+            f"{owners} networks differ from the controls' in their first layer (the {observations} observations), "
+            "so there a seed pairs the rng, not every weight."
+        )
     out = [
-        f"## The robust methods ({', '.join(METHODS)}) against the goal",
+        f"## The robust methods ({', '.join(ran_here)}) against the goal",
         "",
         f"Goal: the perturbed group within {MARGIN} of the higher of *alone* and *all perturbed*, and the clean "
         f"group within {MARGIN} of the shared policy's (no worse). Seed-paired differences "
         f"[{stats.PAIRED.caption()}]; p against −{MARGIN}, Holm over the {len(rows)} rows. *shown*: adjusted "
         f"p < 0.05 with the difference above −{MARGIN}; *refuted*: adjusted p < 0.05 below it; else *undecided*. "
-        f"{owners} networks differ from the controls' in their first layer (the {observations} observations), "
-        "so there a seed pairs the rng, not every weight.",
+        + first_layer,
         "",
         f"| cell | difference | value [interval] (seeds) | p vs −{MARGIN} | Holm p | within {MARGIN} |",
         "|---|---|---|---|---|---|",

@@ -320,3 +320,50 @@ def test_calibration_observation_reads_the_kinematic_error_in_both_simulators():
     sd = np.asarray(readings.obs[:, 9:]).std(axis=0)
     np.testing.assert_allclose(sd, noisy.config.calibration_noise, rtol=0.15)  # 400 draws: sd within ~7 %
     assert "calibration" in noisy.episode_fields  # a new episode makes a new check
+
+
+def test_last_reach_observation_carries_each_reach_s_end_into_the_next_episode():
+    """The "last-reach" observation is the 9 sensed values and the calibration reading taken where
+    the robot's previous reach ended: zero in a robot's first episode, then, all the next episode
+    long, the measured less the believed fingertip at the pose the last one ended in (not the start
+    pose: EF's reading moves with the pose), the same in MJX (auto-reset) and C MuJoCo; 0 on a
+    clean robot. Evaluation plays one unscored episode first, so the scored one starts with it."""
+    from kuka_mjx.envs.episodes import scored_start
+    from kuka_mjx.envs.reach import ReachConfig
+    from kuka_mjx.envs.wrappers import RobotBatch, training_env
+
+    steps = 25
+    env = ReachEnv(ReachConfig(observation="last-reach", calibration_noise=0.0, max_episode_steps=steps))
+    assert env.observation_size == 9 + 3
+    assert env.memory_fields == ("last_reach",) and "last_reach" not in env.episode_fields
+    every = pert.scenario("EF5", ROBOTS, magnitude=0.1).stacked(OBS_SIZE)
+    two = jax.tree.map(lambda x: x[jnp.array([0, ROBOTS - 1])], every)  # a clean robot, a perturbed one
+    batch = training_env(env, two)
+    step = jax.jit(batch.step)
+    state = jax.jit(batch.reset)(jax.random.PRNGKey(0))
+    action = jnp.array([[1.0, 0.6, -1.0, 0.0]] * 2)  # 12 cm in 25 steps: the reach ends far from the start
+    tails = [np.asarray(state.obs[:, 9:])]
+    for _ in range(2 * steps - 1):
+        state = step(state, action)
+        tails.append(np.asarray(state.obs[:, 9:]))
+    tails = np.stack(tails)  # [t, robot, 3]: t = 0 .. steps-1 the first episode, then the second's
+    assert np.all(tails[:steps] == 0.0)
+    reading = tails[steps, 1]
+    np.testing.assert_array_equal(tails[steps:, 1], np.broadcast_to(reading, tails[steps:, 1].shape))
+    np.testing.assert_allclose(tails[steps:, 0], 0.0, atol=1e-6)
+
+    sim = MujocoReach(env.config, "EF5", ROBOTS - 1, 0.1, robots=ROBOTS)
+    first = sim.reset(seed=3)
+    assert np.all(first[9:] == 0.0)
+    for _ in range(steps):
+        obs, _, done, _ = sim.step(np.asarray(action[1]))
+        assert np.all(obs[9:] == 0.0)  # the episode's own observation keeps the last reach's (none)
+    assert done
+    np.testing.assert_allclose(sim.reset()[9:], reading, atol=1e-5)
+    at_start = MujocoReach(ReachConfig(observation="calibration", calibration_noise=0.0), "EF5", ROBOTS - 1, 0.1)
+    assert np.linalg.norm(at_start.reset(seed=3)[9:] - reading) > 1e-3  # the pose the reading is taken at matters
+
+    start = jax.jit(lambda rng: scored_start(RobotBatch(env, two), rng, lambda s: action))(jax.random.PRNGKey(1))
+    np.testing.assert_allclose(np.asarray(start.obs[1, 9:]), reading, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(start.info["last_reach"][1]), reading, atol=1e-6)
+    assert int(start.info["steps"][1]) == 0  # a fresh episode, remembering the last

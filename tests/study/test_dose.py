@@ -215,15 +215,25 @@ def test_the_method_is_judged_against_the_higher_of_alone_and_all_perturbed_with
         _cell(5, "oversampled", far, [1.0] * 5),
         _cell(5, "oversampled-group", near, [1.0] * 5),
         _cell(5, "oversampled-calibration", far, [1.0] * 5),
+        _cell(5, "oversampled-last-reach", near, [1.0] * 5),
     ]
     lines = dose_compare.method_tests(every, reps=2000)
-    assert "Holm over the 8 rows" in " ".join(lines)
+    assert "Holm over the 10 rows" in " ".join(lines)
     assert [x for x in lines if x.startswith("- ")] == [
         reached,
         "- OF5 at 0.005 m, oversampled: goal missed.",
         "- OF5 at 0.005 m, oversampled-group: goal reached.",
         "- OF5 at 0.005 m, oversampled-calibration: goal missed.",
+        "- OF5 at 0.005 m, oversampled-last-reach: goal reached.",
     ]
+    # the heading names the methods that ran (shared-calibration did not), and which observe more
+    ran = "oversampled-history, oversampled, oversampled-group, oversampled-calibration, oversampled-last-reach"
+    assert lines[0] == f"## The robust methods ({ran}) against the goal"
+    assert "oversampled-last-reach's networks differ" in " ".join(lines)
+    assert "(the history, group, calibration and last-reach observations)" in " ".join(lines)
+    plain = dose_compare.method_tests([shared, alone, every_robot, _cell(5, "oversampled", far, [1.0] * 5)], 2000)
+    assert plain[0] == "## The robust methods (oversampled) against the goal"
+    assert "first layer" not in " ".join(plain)  # nothing observes more than the controls
 
 
 def _p(text: str) -> float:

@@ -429,6 +429,11 @@ def test_the_oversampled_method_carries_the_minoritys_error_on_a_fleet_beside_th
     assert alone.name == "OF5-m0.005-shared-calibration-s2"
     assert sweep.RUN_DIR.match(alone.name)["control"] == "shared-calibration"
     assert alone.config == shared.with_fields(observation="calibration")  # no extra robots: the one change
+    for control, runs_as in (("oversampled-last-reach", ablation.config), ("shared-last-reach", shared)):
+        watched = sweep.plan(base, [("OF5", 0.005)], [2], Path("o"), sweep.parse_controls(control))[-1]
+        assert watched.name == f"OF5-m0.005-{control}-s2"
+        assert sweep.RUN_DIR.match(watched.name)["control"] == control
+        assert watched.config == runs_as.with_fields(observation="last-reach")  # the reading is the one change
     own = sweep.plan(base.with_fields(offsets="per-robot"), [("BF5", 0.1)], [2], Path("o"), sweep.parse_controls(
         "oversampled-calibration"))[-1].config  # fmt: skip
     assert own.offsets == "per-robot" and own.make_scenario().offsets == "per-robot"  # the fleet's own signs too
