@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from kuka_mjx import perturbations as pert
-from kuka_mjx.envs.wrappers import RobotBatch
+from kuka_mjx.envs.wrappers import RobotBatch, memory_fields
 
 Act = Callable[[State], jax.Array]
 
@@ -57,9 +57,9 @@ def scored_start(batch: RobotBatch, rng: jax.Array, act: Act) -> State:
     episode of `act` left."""
     state = batch.reset(rng)
     task = batch.unwrapped
-    if not task.memory_fields:
+    if not memory_fields(task):
         return state
-    *_, left = _play(batch, state, act, task.memory_fields)
+    *_, left = _play(batch, state, act, memory_fields(task))
     state = batch.reset(jax.random.fold_in(rng, 1))
     info = {**state.info, **left}
     return state.replace(info=info, obs=task.with_memory(state.obs, info))

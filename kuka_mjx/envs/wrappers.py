@@ -26,6 +26,12 @@ def perturbations_of(state: State) -> pert.Perturbation:
     return state.info["perturbation"]
 
 
+def memory_fields(task: Env) -> tuple[str, ...]:
+    """The `state.info` entries `task` carries from one episode into the next (its `memory_fields`;
+    none for a task that does not declare them), which it observes through `task.with_memory`."""
+    return getattr(task, "memory_fields", ())
+
+
 def group_masks(perturbations: pert.Perturbation) -> dict[str, jax.Array]:
     """The reporting groups as per-robot masks, from the one `perturbed` flag the scenario set."""
     perturbed = perturbations.perturbed
@@ -108,7 +114,8 @@ class AutoReset(Wrapper):
             "nonfinite": bad,
         }
         # A fresh episode observes what the last one left in the memory fields (the last reach's reading).
-        obs = pick(self.env.unwrapped.with_memory(fresh.obs, info), nxt.obs)
+        task = self.env.unwrapped
+        obs = pick(task.with_memory(fresh.obs, info) if memory_fields(task) else fresh.obs, nxt.obs)
         return nxt.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
 
