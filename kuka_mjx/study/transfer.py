@@ -154,7 +154,8 @@ def cells(state: dict[str, Any]) -> tuple[list[str], list[Column], dict[tuple[st
     order = sorted(by_row, key=lambda n: (n != "base", n))
     table = {}
     samples = {(name, j): [r[j]["all"] for r in by_row[name]] for name in order for j in range(len(cols))}
-    bootstrapped = seeds.summaries({k: np.array([r["success"] for r in v]) for k, v in samples.items() if len(v) >= 3})
+    successes = {k: np.array([r["success"] for r in v]) for k, v in samples.items() if len(v) >= 3}
+    bootstrapped = seeds.summaries(successes, apart=True)  # a cell reads the same whatever sits beside it
     for key, rows in samples.items():
         s = np.array([r["success"] for r in rows])
         if key in bootstrapped:
@@ -217,8 +218,8 @@ def to_markdown(state: dict[str, Any]) -> str:
         "robot under an error (columns)",
         "",
         f"{state['episodes']} episodes per robot and column, evaluation seed {state['seed']}. Cell: mean "
-        f"success over seeds [interval: from 3 seeds, {study_stats.MEAN.caption()}; below that, "
-        f"{study_stats.RATE.caption()} over the pooled episodes] (seeds).",
+        f"success over seeds [interval: from 3 seeds, {study_stats.MEAN.caption()}, each cell bootstrapped on its "
+        f"own; below that, {study_stats.RATE.caption()} over the pooled episodes] (seeds).",
         "",
         "| trained under | " + " | ".join(label(c) for c in cols) + " |",
         "|---" * (len(cols) + 1) + "|",

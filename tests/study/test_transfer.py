@@ -78,6 +78,12 @@ def test_cells_bootstrap_over_seeds_from_three_and_wilson_below():
     assert of5["mean"] == pytest.approx(0.85) and of5["low"] < 0.85 < of5["high"] and of5["seeds"] == 4
     base = table[("base", 0)]  # one seed, 600/600 episodes: Wilson [0.994, 1]
     assert base["high"] == pytest.approx(1.0) and 0.99 < base["low"] < 1.0
+    # each cell is bootstrapped on its own: a row of the same size beside it leaves it as it was (one
+    # rliable call for both would move it: measured, 0.675 -> 0.671 for this low end)
+    seven = [0.9, 0.7, 0.8, 1.0, 0.55, 0.95, 0.85]
+    alone = transfer.cells(_state({"OF5": seven}))[2][("OF5", 0)]
+    beside = transfer.cells(_state({"OF5": seven, "IF5": [0.2, 0.9, 0.4, 0.6, 0.1, 0.3, 0.5]}))[2][("OF5", 0)]
+    assert beside == alone
 
 
 @pytest.mark.parametrize("text", ["", "[]", '{"episodes": 20}', '{"runs": {"x": {"training": 1, "rows": []}}}'])
