@@ -18,6 +18,7 @@ hand from a command line:
     evaluations = "docs/learning-original-arm/annealed/evaluations.json"
     scenario = "base"                   # optional: only this scenario's runs
     seeds = "0-4"                       # optional: only these seeds
+    runs = "BF5-m0.1-shared-*"          # optional: only runs whose directory name matches
     [[table.difference]]
     a = "default"                       # a − b, in `group`
     b = "unannealed"
@@ -28,13 +29,16 @@ A paired difference bootstraps the per-seed differences over the seeds both rows
 an unpaired one resamples each row's seeds apart (stats.DIFF). Means use stats.MEAN, each row
 bootstrapped on its own, so the same runs read the same in every table. A table's
 differences are its family for BH and Holm. Paths in the spec are relative to the working directory,
-as `evaluate --json` wrote them.
+as `evaluate --json` wrote them. A `sweeps.dose evaluate` file (dose.json: its records name runs, and
+hold a scripted limit's rows too) serves as well with `runs`: a run is then the directory of that
+name beside the file, or in its `runs/` (an archive's layout).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import fnmatch
 import json
 import sys
 import tomllib
@@ -62,6 +66,7 @@ class Row:
     evaluations: Path
     scenario: str | None = None
     seeds: tuple[int, ...] | None = None
+    runs: str | None = None  # a glob on the run directory's name
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,7 +104,7 @@ def _text(entry: dict, key: str, where: str) -> str:
 
 
 def _row(entry: dict, where: str) -> Row:
-    _keys(entry, where, {"name", "label", "evaluations"}, {"scenario", "seeds"})
+    _keys(entry, where, {"name", "label", "evaluations"}, {"scenario", "seeds", "runs"})
     chosen = None
     if "seeds" in entry:
         try:
@@ -107,8 +112,9 @@ def _row(entry: dict, where: str) -> Row:
         except SweepError as e:
             raise SpecError(f"{where}: {e}") from None
     scenario = _text(entry, "scenario", where) if "scenario" in entry else None
+    runs = _text(entry, "runs", where) if "runs" in entry else None
     return Row(_text(entry, "name", where), _text(entry, "label", where), Path(_text(entry, "evaluations", where)),
-               scenario, chosen)  # fmt: skip
+               scenario, chosen, runs)  # fmt: skip
 
 
 def _difference(entry: dict, where: str, names: set[str]) -> Difference:
@@ -179,7 +185,9 @@ def read_row(row: Row) -> Seeds:
     picked = []
     for r in records:
         try:
-            config = config_from_json(Path(r["run"]))
+            if row.runs is not None and not fnmatch.fnmatchcase(Path(r["run"]).name, row.runs):
+                continue
+            config = config_from_json(_run_dir(row.evaluations, r["run"]))
         except (OSError, KeyError, TypeError, ValueError) as e:
             raise SpecError(f"row {row.name}: a run of {row.evaluations} has no readable config.json ({e})") from None
         if (row.scenario is None or config.scenario == row.scenario) and (
@@ -188,6 +196,7 @@ def read_row(row: Row) -> Seeds:
             picked.append((config.seed, r))
     if not picked:
         which = f"scenario {row.scenario or 'any'}, seeds {'any' if row.seeds is None else list(row.seeds)}"
+        which += f", runs {row.runs}" if row.runs is not None else ""
         raise SpecError(f"row {row.name}: {row.evaluations} has no run of {which}")
     picked.sort(key=lambda item: item[0])
     chosen = [s for s, _ in picked]
@@ -201,6 +210,15 @@ def read_row(row: Row) -> Seeds:
     except (KeyError, TypeError) as e:
         raise SpecError(f"row {row.name}: a record of {row.evaluations} lacks a group's success ({e})") from None
     return Seeds(tuple(chosen), success)
+
+
+def _run_dir(evaluations: Path, run: str) -> Path:
+    """A record's run directory: its path as `evaluate --json` wrote it, or a dose.json record's run
+    name beside the file or in its runs/ (where `sweeps.dose archive` puts it)."""
+    for where in (Path(run), evaluations.parent / run, evaluations.parent / "runs" / run):
+        if (where / "config.json").is_file():
+            return where
+    return Path(run)
 
 
 def difference(d: Difference, data: dict[str, Seeds]) -> stats.Difference:

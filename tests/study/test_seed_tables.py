@@ -101,6 +101,27 @@ def test_an_unpaired_difference_reads_every_seed_of_each_row_and_a_seeds_filter_
     assert "| 5 vs 3 |" in seed_tables.render_table(tables[0])
 
 
+def test_a_row_reads_a_dose_json_by_run_name_beside_it_or_in_its_runs_folder(tmp_path):
+    """sweeps.dose's records name their runs (an archive keeps them in runs/) and hold the scripted
+    limit's rows: `runs` picks the row's runs by name, so neither a limit row nor a control's run
+    of the same scenario enters it."""
+    records = []
+    for name, seed, success in [("BF5-m0.1-shared-last-reach", 1, 0.8), ("BF5-m0.1-shared-last-reach", 0, 0.7),
+                                ("BF5-m0.1-s", 0, 0.0)]:  # fmt: skip
+        run = tmp_path / "archive" / "runs" / (f"{name}-s{seed}" if not name.endswith("-s") else f"{name}{seed}")
+        run.mkdir(parents=True)
+        (run / "config.json").write_text(json.dumps({"config": {"scenario": "BF5", "seed": seed}}))
+        records.append({"run": run.name, "clean": {"success": 0.99}, "perturbed": {"success": success}})
+    records.append({"run": "limit-BF-m0.1", "perturbed": {"success": 0.84, "episodes": 600}})
+    path = tmp_path / "archive" / "dose.json"
+    path.write_text(json.dumps(records))
+    row = seed_tables.Row("last", "the last reach", path, runs="BF5-m0.1-shared-last-reach-s*")
+    got = seed_tables.read_row(row)
+    assert got.seeds == (0, 1) and list(got.success["perturbed"]) == [0.7, 0.8]
+    with pytest.raises(seed_tables.SpecError, match="runs BF5-m0.1-oversampled"):
+        seed_tables.read_row(seed_tables.Row("none", "none", path, runs="BF5-m0.1-oversampled-*"))
+
+
 def test_a_rows_interval_is_the_same_in_every_table(files):
     tmp_path, plain, method, _ = files
     alone = seed_tables.render_table(seed_tables.load_spec(_spec(tmp_path, _table(plain, method)))[0])
