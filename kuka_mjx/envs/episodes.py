@@ -57,9 +57,10 @@ def scored_start(batch: RobotBatch, rng: jax.Array, act: Act) -> State:
     episode of `act` left."""
     state = batch.reset(rng)
     task = batch.unwrapped
-    if not memory_fields(task):
+    memory = memory_fields(task)
+    if not memory:
         return state
-    *_, left = _play(batch, state, act, memory_fields(task))
+    *_, left = _play(batch, state, act, memory)
     state = batch.reset(jax.random.fold_in(rng, 1))
     info = {**state.info, **left}
     return state.replace(info=info, obs=task.with_memory(state.obs, info))

@@ -186,8 +186,7 @@ class MujocoReach:
         self.steps = 0
         obs = self._observe()
         if cfg.observation == "calibration":  # drawn only then, so the other observations' streams stay as they were
-            noise = cfg.calibration_noise * self.rng.standard_normal(CALIBRATION_SIZE)
-            self.calibration = calibration_reading(self.fingertip, self._believed()["fingertip_pos"], noise)
+            self.calibration = self._measured_offset()
         self.obs_history = np.broadcast_to(obs, self.obs_history.shape).copy()
         self.action_history = np.zeros_like(self.action_history)
         return self._augment(obs, np.zeros(self.action_size))
@@ -234,8 +233,7 @@ class MujocoReach:
         obs, self.obs_history = delay_line(self.obs_history, self._observe(), p.obs_delay, self.steps, np)
         obs = self._augment(obs, sent)
         if cfg.observation == "last-reach" and (success or truncated):  # the next episode observes this reach's end
-            noise = cfg.calibration_noise * self.rng.standard_normal(LAST_REACH_SIZE)
-            self.last_reach = calibration_reading(self.fingertip, self._believed()["fingertip_pos"], noise)
+            self.last_reach = self._measured_offset()
         return obs, float(reward), success or truncated, info
 
     def _augment(self, sensed: np.ndarray, sent: np.ndarray) -> np.ndarray:
@@ -244,6 +242,12 @@ class MujocoReach:
         self.last_sensed = sensed
         reading = self.last_reach if self.config.observation == "last-reach" else self.calibration
         return observation_of(self.config, sensed, sent, last, self.perturbation, np, reading)
+
+    def _measured_offset(self) -> np.ndarray:
+        """calibration_reading of the fingertip now (the noise drawn from the env's stream), as
+        ReachEnv._measured_offset: the "calibration" check at a reset, the "last-reach" one at a reach's end."""
+        noise = self.config.calibration_noise * self.rng.standard_normal(CALIBRATION_SIZE)
+        return calibration_reading(self.fingertip, self._believed()["fingertip_pos"], noise)
 
     def _believed(self) -> dict[str, np.ndarray]:
         """The poses the robot believes in: its kinematics at its readings (true angles + encoder error)."""

@@ -187,9 +187,7 @@ class ReachEnv(Env):
         if self.config.observation == "history":
             info["last_sensed"] = obs
         if self.config.observation == "calibration":  # fold_in: the other keys, and so their draws, stay as they were
-            noise = self.config.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 1), (CALIBRATION_SIZE,))
-            tip = self._true_fingertip(data, info, in_use)
-            info["calibration"] = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
+            info["calibration"] = self._measured_offset(data, info, in_use, jax.random.fold_in(k_obs, 1))
         if self.memory_fields:  # no reach has ended yet (AutoReset and run_episodes carry the last one in)
             info["last_reach"] = jnp.zeros(LAST_REACH_SIZE)
         # Nothing sent yet, nothing moved: the history's action and displacement start at zero.
@@ -247,9 +245,7 @@ class ReachEnv(Env):
         if cfg.observation == "history":
             info["last_sensed"] = sensed
         if self.memory_fields:  # a reach that ends is measured; the episode's own observation keeps the last one
-            noise = cfg.calibration_noise * jax.random.normal(jax.random.fold_in(k_obs, 2), (LAST_REACH_SIZE,))
-            tip = self._true_fingertip(data, info, in_use)
-            reading = calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
+            reading = self._measured_offset(data, info, in_use, jax.random.fold_in(k_obs, 2))
             info["last_reach"] = jnp.where(done > 0, reading, info["last_reach"])
         metrics = {"distance": distance, "success": success}
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
@@ -310,6 +306,15 @@ class ReachEnv(Env):
         s, error = self.ids.read(data), info["encoder_error"]
         tip = _maybe(in_use["encoder"], lambda: true_fingertip(s, error, jnp), s["fingertip_pos"])
         return tip + info["perturbation"].base_offset
+
+    def _measured_offset(
+        self, data: mjx.Data, info: dict[str, Any], in_use: dict[str, jax.Array], key: jax.Array
+    ) -> jax.Array:
+        """calibration_reading of the fingertip now, its measurement noise drawn from `key`: what the
+        "calibration" check reads at a reset and the "last-reach" one as a reach ends."""
+        noise = self.config.calibration_noise * jax.random.normal(key, (CALIBRATION_SIZE,))
+        tip = self._true_fingertip(data, info, in_use)
+        return calibration_reading(tip, self.ids.read(data)["fingertip_pos"], noise)
 
     def _distance(self, data: mjx.Data, info: dict[str, Any], in_use: dict[str, jax.Array]) -> jax.Array:
         tip = self._true_fingertip(data, info, in_use)

@@ -34,7 +34,7 @@ HISTORY_SIZE = 3  # the observed gripper displacement the "history" observation 
 ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "oracle" observation adds
 GROUP_SIZE = 1  # the "group" observation's flag: 1 on a perturbed robot, 0 on a clean one
 CALIBRATION_SIZE = 3  # the "calibration" observation's reading: measured less believed fingertip, metres
-LAST_REACH_SIZE = 3  # the "last-reach" observation's reading: the same difference, at the last reach's end
+LAST_REACH_SIZE = CALIBRATION_SIZE  # the "last-reach" observation's reading: the same difference, at a reach's end
 
 
 @dataclasses.dataclass(frozen=True)
