@@ -22,6 +22,9 @@ leaves runs named `<kind><count>-m<magnitude>-s<seed>` beside `base-s<seed>`. Tw
 `budgets SHORT LONG` compares two evaluated grids of different budgets cell by cell (study/dose_budgets.py).
 `archive RESULTS DEST` copies what `report` and `budgets` read (dose.json, each run's config, metrics
 and final files, no checkpoint) to DEST, which they then read as they read RESULTS (study/dose_grid.py).
+`borrow SOURCE DEST --runs GLOBS` copies evaluated runs and their rows (references: base, the shared
+run, all perturbed, a limit) into a new results directory, so that new controls train and are
+reported beside them without training them again; the report names what was borrowed.
 """
 
 from __future__ import annotations
@@ -45,12 +48,15 @@ from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_breaking import BREAK_DROP, Breaking, breaking, crossing
 from kuka_mjx.study.dose_eval import evaluate
 from kuka_mjx.study.dose_grid import (
+    BORROWED_FILE,
     DOSE_FILE,
     GROUPS,
     REPORT_FILE,
     Cell,
     GridRun,
     archive,
+    borrow,
+    borrowed,
     cell_name,
     cells,
     clean_alone,
@@ -141,7 +147,8 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
         f"task is possible, below it a lower bound of what is, which a learner may exceed): success over "
         f"its episodes, every robot under the error; interval: {stats.RATE.caption()}."
         + _offsets_text(configs)
-        + _observation_text(configs),
+        + _observation_text(configs)
+        + _borrowed_text(results),
         "",
     ]
     for kind in sorted({k for k, _ in rows}):
@@ -257,7 +264,42 @@ def _phase_map(results: Path, kind: str, rows: dict[tuple[str, int], list[Cell]]
     return path
 
 
+def _borrowed_text(results: Path) -> str:
+    """Which runs came from another report (sweeps.dose borrow): their tests here are this report's
+    own family, so a difference judged there may be judged here again, beside the new runs."""
+    parts = []
+    for source, names in borrowed(results).items():
+        families: dict[str, list[int]] = {}
+        for n in names:
+            g = parse_run(n)
+            stem, seed = (n.rsplit("-s", 1)[0], g.seed) if g is not None else (n, None)
+            families.setdefault(stem, []).extend([] if seed is None else [seed])
+        listed = ", ".join(f"{stem} (seeds {_seed_list(seeds)})" if seeds else stem for stem, seeds in families.items())
+        parts.append(f"{len(names)} from {source}: {listed}")
+    if not parts:
+        return ""
+    return (
+        " Borrowed runs and rows (`sweeps.dose borrow`, evaluated where they came from): "
+        + "; ".join(parts)
+        + ". This report's tests are its own Holm families, so a test of theirs may be judged here again."
+    )
+
+
+def _seed_list(seeds: list[int]) -> str:
+    seeds = sorted(seeds)
+    if seeds == list(range(seeds[0], seeds[-1] + 1)) and len(seeds) > 2:
+        return f"{seeds[0]}–{seeds[-1]}"
+    return ", ".join(map(str, seeds))
+
+
 # -- command line (python -m sweeps.dose) ----------------------------------------------------------
+
+
+def _globs(text: str) -> list[str]:
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma list of run-name globs")
+    return names
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -269,17 +311,20 @@ def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.dose", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
         "step",
-        choices=("evaluate", "report", "budgets", "archive"),
-        help="evaluate the grid's runs, write DOSE.md, compare two budgets' verdicts (print them), or copy"
-        " what the report reads to another directory",
+        choices=("evaluate", "report", "budgets", "archive", "borrow"),
+        help="evaluate the grid's runs, write DOSE.md, compare two budgets' verdicts (print them), copy"
+        " what the report reads to another directory, or copy evaluated runs (--runs) into a new results"
+        " directory to train beside",
     )
     p.add_argument(
         "results",
         type=Path,
         nargs="+",
         help="a grid sweep's results directory (sweeps.run --magnitudes-grid) or an archive of one;"
-        " budgets: SHORT LONG; archive: RESULTS DEST",
+        " budgets: SHORT LONG; archive: RESULTS DEST; borrow: SOURCE DEST",
     )
+    p.add_argument("--runs", type=_globs, help="borrow: the runs (and limit rows) to copy, a comma list of"
+                   " name globs, e.g. 'base-s*,EF5-m0.1-s*,limit-*'")  # fmt: skip
     p.add_argument("--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20,
                    help="evaluate: episodes per robot in each condition (default 20: 600 per group)")  # fmt: skip
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=1000,
@@ -287,10 +332,16 @@ def _main(argv: list[str] | None) -> int:
     p.add_argument("--reps", type=cli.bounded(100, 1_000_000), default=stats.REPS,
                    help=f"report: bootstrap resamples per interval (default {stats.REPS})")  # fmt: skip
     args = p.parse_args(argv)
-    takes = {"budgets": "two results directories, SHORT LONG", "archive": "two directories, RESULTS DEST"}
+    takes = {
+        "budgets": "two results directories, SHORT LONG",
+        "archive": "two directories, RESULTS DEST",
+        "borrow": "two directories, SOURCE DEST",
+    }
     if len(args.results) != (2 if args.step in takes else 1):
         p.error(f"{args.step} takes {takes.get(args.step, 'one results directory')}")
-    for d in args.results[:1] if args.step == "archive" else args.results:  # archive makes DEST
+    if (args.runs is not None) != (args.step == "borrow"):
+        p.error("--runs goes with borrow, and borrow needs it")
+    for d in args.results[:1] if args.step in ("archive", "borrow") else args.results:  # they make DEST
         if not d.is_dir():
             p.error(f"{d} is not a directory")
     results = args.results[0]
@@ -300,6 +351,10 @@ def _main(argv: list[str] | None) -> int:
             evaluate(results, args.episodes, args.seed)
         elif args.step == "budgets":
             print(dose_budgets.render(*args.results, reps=args.reps))
+        elif args.step == "borrow":
+            dest = args.results[1]
+            names = borrow(results, dest, args.runs)
+            print(f"borrowed {len(names)} run(s) and row(s) from {results} into {dest} ({dest / BORROWED_FILE})")
         elif args.step == "archive":
             dest = args.results[1]
             print(f"archived {archive(results, dest)} run(s) and the evaluations to {dest}")

@@ -6,6 +6,7 @@ that the report needs, small enough to keep in a repository."""
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import json
 import math
 import re
@@ -16,7 +17,7 @@ import numpy as np
 
 from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, config_from_json, is_complete
-from kuka_mjx.runs.rundir import replace_atomic
+from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study.controls import CLEAN_ALONE
 from kuka_mjx.study.plan import RUN_DIR
 
@@ -24,6 +25,7 @@ DOSE_FILE = "dose.json"
 REPORT_FILE = "DOSE.md"  # `sweeps.dose report` writes it beside dose.json
 ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside dose.json
 ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
+BORROWED_FILE = "borrowed.json"  # `sweeps.dose borrow`: which runs and rows came from which report
 GROUPS = ("clean", "perturbed")
 _KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
 _CLEAN_TEAM = re.compile(r"^base(?P<robots>[0-9]+)$")  # study.controls' clean-alone: `base15-clean-alone-s0`
@@ -101,13 +103,78 @@ def archive(results: Path, dest: Path) -> int:
         )
     runs = grid_runs(results)
     copies = [(run / name, dest / ARCHIVE_RUNS / run.name / name) for run in runs for name in ARCHIVED_RUN_FILES]
-    copies += [(path, dest / path.name) for path in (results / DOSE_FILE, results / REPORT_FILE)]
+    copies += [
+        (path, dest / path.name) for path in (results / DOSE_FILE, results / REPORT_FILE, results / BORROWED_FILE)
+    ]
     copies += [(path, dest / path.name) for path in sorted(results.glob("dose_*.png"))]
     for src, dst in copies:
         if src.is_file():  # each file whole or not at all (a full disk leaves the old copy)
             dst.parent.mkdir(parents=True, exist_ok=True)
             replace_atomic(dst, lambda tmp, src=src: shutil.copyfile(src, tmp))
     return len(runs)
+
+
+def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
+    """Copy `source`'s evaluated runs whose names match a glob of `patterns` into `dest` (a results
+    directory, made if absent), with their dose.json rows; a scripted limit's row (`limit-EF-m0.1`)
+    comes by name too. New runs trained into `dest` beside them (`sweeps.run ... --out DEST`) are then
+    reported against them without retraining. A run comes whole from a results directory (its
+    policy too) or as its archived files from an archive. DEST/borrowed.json keeps where each came
+    from, and the report names them. Refuses, changing nothing, when a pattern matches nothing, a
+    matched run has no row in `source`, or `dest` already holds a run or row of that name. Returns
+    the names copied."""
+    if dest.resolve() == source.resolve():
+        raise RunError(f"{dest} is the source itself; borrow into another directory")
+    rows = {r["run"]: r for r in read_rows(source / DOSE_FILE)}
+    runs = {p.name: p for p in grid_runs(source)}
+    picked = {}
+    for pattern in patterns:
+        hit = sorted(n for n in rows if fnmatch.fnmatchcase(n, pattern))
+        if not hit:
+            raise RunError(f"no evaluated run or row of {source / DOSE_FILE} matches {pattern!r}")
+        picked |= dict.fromkeys(hit)
+    missing = [n for n in picked if n not in runs and not _LIMIT_ROW.match(n)]
+    if missing:
+        raise RunError(f"{source} has a row but no complete run directory for {missing[0]} ({len(missing)} in all)")
+    mine = read_rows(dest / DOSE_FILE)
+    taken = sorted({r["run"] for r in mine} & set(picked) | {n for n in picked if (dest / n).exists()})
+    if taken:
+        raise RunError(f"{dest} already holds {taken[0]} ({len(taken)} of the runs asked); nothing copied")
+    dest.mkdir(parents=True, exist_ok=True)
+    staged = [(runs[n], dest / (n + ".tmp"), dest / n) for n in picked if n in runs]
+    try:  # every run copied under a temporary name first: a full disk leaves DEST as it was
+        for src, tmp, _ in staged:
+            shutil.rmtree(tmp, ignore_errors=True)
+            shutil.copytree(src, tmp)
+    except OSError:
+        for _, tmp, _ in staged:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    for _, tmp, final in staged:
+        tmp.rename(final)
+    record = _read_borrowed(dest) + [{"run": n, "from": str(source)} for n in picked]
+    write_atomic(dest / DOSE_FILE, json.dumps(mine + [rows[n] for n in picked], indent=1) + "\n")
+    write_atomic(dest / BORROWED_FILE, json.dumps(record, indent=1) + "\n")
+    return list(picked)
+
+
+def borrowed(results: Path) -> dict[str, list[str]]:
+    """The borrowed runs' names by the report they came from (RESULTS/borrowed.json; {} if none)."""
+    out: dict[str, list[str]] = {}
+    for r in _read_borrowed(results):
+        out.setdefault(r["from"], []).append(r["run"])
+    return out
+
+
+def _read_borrowed(results: Path) -> list[dict]:
+    path = results / BORROWED_FILE
+    if not path.is_file():
+        return []
+    try:
+        record = json.loads(path.read_text())
+        return [{"run": str(r["run"]), "from": str(r["from"])} for r in record]
+    except (ValueError, TypeError, KeyError) as e:
+        raise RunError(f"{path} is not a list of borrowed runs ({type(e).__name__}: {e}); move it away") from e
 
 
 def read_rows(path: Path) -> list[dict]:

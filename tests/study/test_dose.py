@@ -367,3 +367,43 @@ def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_pat
         with pytest.raises(SystemExit) as e:
             dose.main(argv)
         assert e.value.code == 2 and capsys.readouterr().err.count("\n") == 1
+
+
+def test_borrow_copies_evaluated_runs_and_rows_and_the_report_names_them(tmp_path, capsys):
+    """`borrow` puts another report's references beside new runs: the runs whole, their rows, a limit
+    row by name; the report says what came from where; asking again, or for what is not there,
+    changes nothing and is one line, exit 2."""
+    source, dest = tmp_path / "dose-4m", tmp_path / "dose-new"
+    _write(source, _grid(np.random.default_rng(5), seeds=3))
+    (source / "base-s0" / "policy").mkdir()  # a results directory's run comes whole
+    rows = json.loads((source / dose.DOSE_FILE).read_text())
+    limit = dict(rows[0], run="limit-OF-m0.001")
+    (source / dose.DOSE_FILE).write_text(json.dumps([*rows, limit]))
+    argv = ["borrow", str(source), str(dest), "--runs", "base-s*,OF5-m0.001-s*,limit-*"]
+    assert dose.main(argv) == 0
+    assert "borrowed 7 run(s) and row(s)" in capsys.readouterr().out
+    assert (dest / "base-s0" / "policy").is_dir()
+    assert [p.name for p in dose.grid_runs(dest)] == [f"{s}-s{k}" for s in ("OF5-m0.001", "base") for k in range(3)]
+    copied = {r["run"]: r for r in json.loads((dest / dose.DOSE_FILE).read_text())}
+    assert copied["limit-OF-m0.001"] == limit and copied["OF5-m0.001-s2"] == next(
+        r for r in rows if r["run"] == "OF5-m0.001-s2"
+    )
+    text = dose.render(dest, reps=200, figures=False)
+    assert f"7 from {source}: base (seeds 0–2), OF5-m0.001 (seeds 0–2), limit-OF-m0.001" in text
+    kept = tmp_path / "docs" / "new"
+    dose.main(["archive", str(dest), str(kept)])
+    assert dose.render(kept, reps=200, figures=False).split("\n", 1)[1] == text.split("\n", 1)[1]
+
+    before = (dest / dose.DOSE_FILE).read_text()
+    for bad, says in (
+        (argv, "already holds"),
+        (["borrow", str(source), str(dest), "--runs", "OF30-*"], "matches 'OF30-*'"),
+        (["borrow", str(source), str(source), "--runs", "base-s*"], "the source itself"),
+        (["borrow", str(source), str(dest)], "--runs"),
+        (["report", str(dest), "--runs", "base-s*"], "--runs"),
+    ):
+        with pytest.raises(SystemExit) as e:
+            dose.main(bad)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and says in err and err.count("\n") == 1, err
+    assert (dest / dose.DOSE_FILE).read_text() == before
