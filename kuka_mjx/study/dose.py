@@ -270,7 +270,7 @@ def _borrowed_text(results: Path) -> str:
     parts = []
     for source, names in borrowed(results).items():
         families: dict[str, list[int]] = {}
-        for n in names:
+        for n in sorted(names):
             g = parse_run(n)
             stem, seed = (n.rsplit("-s", 1)[0], g.seed) if g is not None else (n, None)
             families.setdefault(stem, []).extend([] if seed is None else [seed])
@@ -279,7 +279,8 @@ def _borrowed_text(results: Path) -> str:
     if not parts:
         return ""
     return (
-        " Borrowed runs and rows (`sweeps.dose borrow`, evaluated where they came from): "
+        " Runs and rows borrowed from other reports (copied with their evaluations, as `sweeps.dose borrow`"
+        " does): "
         + "; ".join(parts)
         + ". This report's tests are its own Holm families, so a test of theirs may be judged here again."
     )

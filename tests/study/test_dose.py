@@ -389,7 +389,7 @@ def test_borrow_copies_evaluated_runs_and_rows_and_the_report_names_them(tmp_pat
         r for r in rows if r["run"] == "OF5-m0.001-s2"
     )
     text = dose.render(dest, reps=200, figures=False)
-    assert f"7 from {source}: base (seeds 0–2), OF5-m0.001 (seeds 0–2), limit-OF-m0.001" in text
+    assert f"7 from {source}: OF5-m0.001 (seeds 0–2), base (seeds 0–2), limit-OF-m0.001" in text
     kept = tmp_path / "docs" / "new"
     dose.main(["archive", str(dest), str(kept)])
     assert dose.render(kept, reps=200, figures=False).split("\n", 1)[1] == text.split("\n", 1)[1]
