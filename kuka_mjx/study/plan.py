@@ -28,10 +28,10 @@ RUN_DIR = re.compile(
     r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?"
     rf"(?:-(?P<control>{'|'.join(sorted(CONTROLS, key=len, reverse=True))}))?-s(?P<seed>[0-9]+)$"
 )
-# What sweeps.report writes next to the runs, and the re-evaluations it reads (README's workflow:
-# kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json); anything else makes a
-# directory "not a sweep".
-REPORT_FILES = re.compile(r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json)$")
+# What sweeps.report and sweeps.dose write next to the runs, and the re-evaluations they read (README's
+# workflow: kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json; `sweeps.dose
+# borrow` keeps borrowed.json beside dose.json); anything else makes a directory "not a sweep".
+REPORT_FILES = re.compile(r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json|borrowed\.json)$")
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000

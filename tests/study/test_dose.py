@@ -12,7 +12,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose, dose_breaking, dose_compare, stats
+from kuka_mjx.study import dose, dose_breaking, dose_compare, plan, stats
 
 MAGS = (0.001, 0.002, 0.004, 0.008)
 
@@ -383,6 +383,7 @@ def test_borrow_copies_evaluated_runs_and_rows_and_the_report_names_them(tmp_pat
     assert dose.main(argv) == 0
     assert "borrowed 7 run(s) and row(s)" in capsys.readouterr().out
     assert (dest / "base-s0" / "policy").is_dir()
+    plan.check_out_dir(dest)  # a sweep trains new runs beside them
     assert [p.name for p in dose.grid_runs(dest)] == [f"{s}-s{k}" for s in ("OF5-m0.001", "base") for k in range(3)]
     copied = {r["run"]: r for r in json.loads((dest / dose.DOSE_FILE).read_text())}
     assert copied["limit-OF-m0.001"] == limit and copied["OF5-m0.001-s2"] == next(

@@ -293,6 +293,7 @@ def test_out_dir_that_is_not_a_sweep_is_refused(tmp_path):
     (tmp_path / "base-s7").mkdir()
     (tmp_path / "REPORT.md").write_text("")
     (tmp_path / "evaluations.json").write_text("[]")  # README: evaluate --json DIR/evaluations.json, then resume
+    (tmp_path / "borrowed.json").write_text("[]")  # sweeps.dose borrow: references to train beside
     sweep.check_out_dir(tmp_path)
 
 
