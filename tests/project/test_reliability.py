@@ -657,7 +657,9 @@ def test_an_interrupt_an_import_turned_into_an_error_is_still_exit_130_and_one_l
 
 def _entry_argv(entry: str, run: Path, tmp: Path) -> list[str]:
     return {
-        "evaluate": ["-m", "kuka_mjx.evaluate", str(run), "--episodes", "20", "--json", str(tmp / "e.json")],
+        # 1,000 episodes (58 s here beside a training run), so a Ctrl-C at 6 s lands in the work: 20
+        # episodes once ended within the 6 s, their program cached by an earlier test, JSON written
+        "evaluate": ["-m", "kuka_mjx.evaluate", str(run), "--episodes", "1000", "--json", str(tmp / "e.json")],
         "sweeps.run": ["-m", "sweeps.run", *_sweep_args(tmp / "results")],
         "export": ["-m", "kuka_mjx.export", str(run), "--onnx", str(tmp / "p.onnx")],
         "rollout": ["-m", "kuka_mjx.rollout", str(run), "--episodes", "3", "--video", str(tmp / "v.mp4")],
