@@ -120,8 +120,8 @@ def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
     comes by name too. New runs trained into `dest` beside them (`sweeps.run ... --out DEST`) are then
     reported against them without retraining. A run comes whole from a results directory (its
     policy too) or as its archived files from an archive. DEST/borrowed.json keeps where each came
-    from, and the report names them. Refuses, changing nothing, when a pattern matches nothing, a
-    matched run has no row in `source`, or `dest` already holds a run or row of that name. Returns
+    from, and the report names them. Refuses, changing nothing, when a pattern matches no row, a
+    matched row has no complete run in `source`, or `dest` already holds a run or row of that name. Returns
     the names copied."""
     if dest.resolve() == source.resolve():
         raise RunError(f"{dest} is the source itself; borrow into another directory")
@@ -140,6 +140,7 @@ def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
     taken = sorted({r["run"] for r in mine} & set(picked) | {n for n in picked if (dest / n).exists()})
     if taken:
         raise RunError(f"{dest} already holds {taken[0]} ({len(taken)} of the runs asked); nothing copied")
+    record = _read_borrowed(dest) + [{"run": n, "from": str(source)} for n in picked]  # before any copy
     dest.mkdir(parents=True, exist_ok=True)
     staged = [(runs[n], dest / (n + ".tmp"), dest / n) for n in picked if n in runs]
     try:  # every run copied under a temporary name first: a full disk leaves DEST as it was
@@ -152,7 +153,6 @@ def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
         raise
     for _, tmp, final in staged:
         tmp.rename(final)
-    record = _read_borrowed(dest) + [{"run": n, "from": str(source)} for n in picked]
     write_atomic(dest / DOSE_FILE, json.dumps(mine + [rows[n] for n in picked], indent=1) + "\n")
     write_atomic(dest / BORROWED_FILE, json.dumps(record, indent=1) + "\n")
     return list(picked)
