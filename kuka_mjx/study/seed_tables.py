@@ -51,6 +51,7 @@ from kuka_mjx.runs.config import config_from_json
 from kuka_mjx.runs.rundir import write_atomic
 from kuka_mjx.study import seeds as seed_summary
 from kuka_mjx.study import stats
+from kuka_mjx.study.dose_grid import ARCHIVE_RUNS
 from kuka_mjx.study.plan import SweepError, parse_seeds
 from kuka_mjx.study.results import GROUPS
 
@@ -215,7 +216,7 @@ def read_row(row: Row) -> Seeds:
 def _run_dir(evaluations: Path, run: str) -> Path:
     """A record's run directory: its path as `evaluate --json` wrote it, or a dose.json record's run
     name beside the file or in its runs/ (where `sweeps.dose archive` puts it)."""
-    for where in (Path(run), evaluations.parent / run, evaluations.parent / "runs" / run):
+    for where in (Path(run), evaluations.parent / run, evaluations.parent / ARCHIVE_RUNS / run):
         if (where / "config.json").is_file():
             return where
     return Path(run)
