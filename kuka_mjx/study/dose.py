@@ -272,8 +272,10 @@ def _borrowed_text(results: Path) -> str:
         families: dict[str, list[int]] = {}
         for n in sorted(names):
             g = parse_run(n)
-            stem, seed = (n.rsplit("-s", 1)[0], g.seed) if g is not None else (n, None)
-            families.setdefault(stem, []).extend([] if seed is None else [seed])
+            if g is None:  # a scripted limit's row: no seed
+                families.setdefault(n, [])
+            else:
+                families.setdefault(n.rsplit("-s", 1)[0], []).append(g.seed)
         listed = ", ".join(f"{stem} (seeds {_seed_list(seeds)})" if seeds else stem for stem, seeds in families.items())
         parts.append(f"{len(names)} from {source}: {listed}")
     if not parts:
