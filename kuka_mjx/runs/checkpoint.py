@@ -119,18 +119,32 @@ def save(mgr: ocp.CheckpointManager, run_dir: Path, step: int, tree: dict[str, A
     newest complete one (orbax renames a step into place only once it is whole, and its digest
     comes after)."""
     path = run_dir / "checkpoints" / str(step)
-    with _quiet("absl", "asyncio"), _held_stderr():
-        code = None
-        try:
-            mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
-            mgr.wait_until_finished()
-        except (OSError, ValueError) as e:
-            found = re.search(r"os_error_code='?([0-9]+)", str(e))
-            code = e.errno if isinstance(e, OSError) and e.errno else int(found[1]) if found else errno.EIO
-        if code is not None:  # raised outside the except clause: orbax's error and its futures can be collected
-            for tmp in path.parent.glob(f"{step}.orbax-checkpoint-tmp*"):
-                shutil.rmtree(tmp, ignore_errors=True)
-            raise OSError(code, os.strerror(code), str(path))
+    try:
+        with _quiet("absl", "asyncio"), _held_stderr():
+            code = None
+            try:
+                mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
+                mgr.wait_until_finished()
+            except (OSError, ValueError) as e:
+                found = re.search(r"os_error_code='?([0-9]+)", str(e))
+                code = e.errno if isinstance(e, OSError) and e.errno else int(found[1]) if found else errno.EIO
+            if code is not None:  # raised outside the except clause: orbax's error and its futures can be collected
+                raise OSError(code, os.strerror(code), str(path))
+    except OSError:
+        # Removed only once _held_stderr has waited out the failed write's threads: removed before,
+        # while one still wrote, the folder was once left behind (a fresh clone's disk-full test).
+        for tmp in path.parent.glob(f"{step}.orbax-checkpoint-tmp*"):
+            _remove_tree(tmp)
+        raise
+
+
+def _remove_tree(folder: Path, attempts: int = 20) -> None:
+    """shutil.rmtree, again while a straggling writer thread still adds files (0.05 s apart)."""
+    for _ in range(attempts):
+        shutil.rmtree(folder, ignore_errors=True)
+        if not folder.exists():
+            return
+        time.sleep(0.05)
 
 
 def _digest(step_dir: Path) -> dict[str, str]:
