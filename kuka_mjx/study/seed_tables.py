@@ -24,14 +24,17 @@ hand from a command line:
     b = "unannealed"
     group = "all"
     paired = true                       # seed k starts from the same networks in a and b
+    margin = 0.05                       # optional: a − b against −0.05 (a within 0.05 of b, or above), not 0
 
 A paired difference bootstraps the per-seed differences over the seeds both rows have (stats.PAIRED);
 an unpaired one resamples each row's seeds apart (stats.DIFF). Means use stats.MEAN, each row
 bootstrapped on its own, so the same runs read the same in every table. A table's
-differences are its family for BH and Holm. Paths in the spec are relative to the working directory,
-as `evaluate --json` wrote them. A `sweeps.dose evaluate` file (dose.json: its records name runs, and
-hold a scripted limit's rows too) serves as well with `runs`: a run is then the directory of that
-name beside the file, or in its `runs/` (an archive's layout).
+differences are its family for BH and Holm. A difference with a margin tests the dose report's
+"within 0.05" (study.dose_compare): shown where its interval lies above −margin. Paths in the spec
+are relative to the working directory, as `evaluate --json` wrote them. A `sweeps.dose evaluate`
+file (dose.json: its records name runs, and hold a scripted limit's rows too) serves as well with
+`runs`: a run is then the directory of that name beside the file, or in its `runs/` (an archive's
+layout).
 """
 
 from __future__ import annotations
@@ -76,6 +79,11 @@ class Difference:
     b: str
     group: str
     paired: bool
+    margin: float | None = None  # the test's null is −margin (a within margin of b, or above) instead of 0
+
+    @property
+    def null(self) -> float:
+        return 0.0 if self.margin is None else -self.margin
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +127,7 @@ def _row(entry: dict, where: str) -> Row:
 
 
 def _difference(entry: dict, where: str, names: set[str]) -> Difference:
-    _keys(entry, where, {"a", "b", "group", "paired"})
+    _keys(entry, where, {"a", "b", "group", "paired"}, {"margin"})
     a, b, group = (_text(entry, k, where) for k in ("a", "b", "group"))
     for name in (a, b):
         if name not in names:
@@ -128,7 +136,10 @@ def _difference(entry: dict, where: str, names: set[str]) -> Difference:
         raise SpecError(f"{where}: group {group!r} is not one of {', '.join(GROUPS)}")
     if not isinstance(entry["paired"], bool):
         raise SpecError(f"{where}: paired must be true or false")
-    return Difference(a, b, group, entry["paired"])
+    margin = entry.get("margin")
+    if margin is not None and (isinstance(margin, bool) or not isinstance(margin, int | float) or not 0 < margin < 1):
+        raise SpecError(f"{where}: margin must be a number between 0 and 1, e.g. 0.05")
+    return Difference(a, b, group, entry["paired"], None if margin is None else float(margin))
 
 
 def load_spec(path: Path) -> list[Table]:
@@ -223,18 +234,19 @@ def _run_dir(evaluations: Path, run: str) -> Path:
 
 
 def difference(d: Difference, data: dict[str, Seeds]) -> stats.Difference:
-    """a − b in d.group: PAIRED over the seeds both rows have, or DIFF over each row's seeds."""
+    """a − b in d.group: PAIRED over the seeds both rows have, or DIFF over each row's seeds; its p
+    is of d.null."""
     a, b = data[d.a], data[d.b]
     for name, s in ((d.a, a), (d.b, b)):
         if d.group not in s.success:
             raise SpecError(f"difference {d.a} − {d.b}: row {name} has no {d.group} group")
     if not d.paired:
-        return stats.compare([a.success[d.group]], [b.success[d.group]])
+        return stats.compare([a.success[d.group]], [b.success[d.group]], null=d.null)
     common = sorted(set(a.seeds) & set(b.seeds))
     if not common:
         raise SpecError(f"difference {d.a} − {d.b} is paired but the rows share no seed")
     pick = lambda s: s.success[d.group][[s.seeds.index(k) for k in common]]  # noqa: E731
-    return stats.compare_paired([pick(a)], [pick(b)])
+    return stats.compare_paired([pick(a)], [pick(b)], null=d.null)
 
 
 def _row_lines(table: Table, group: str, data: dict[str, Seeds], summed: dict[str, dict[str, float]]) -> list[str]:
@@ -280,17 +292,22 @@ def render_table(table: Table) -> str:
         out += [
             f"Differences (family: these {len(results)}, for BH and Holm):",
             "",
-            "| a − b | group | seeds | a − b [interval] | method | p | BH | Holm |",
-            "|---|---|---|---|---|---|---|---|",
+            "| a − b | group | seeds | a − b [interval] | method | null | p | BH | Holm |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for d, r, q, h in zip(table.differences, results, bh, holm):
             n = f"{r.n} pairs" if d.paired else f"{len(data[d.a].seeds)} vs {len(data[d.b].seeds)}"
             out.append(
                 f"| {label[d.a]} − {label[d.b]} | {d.group} | {n} | {r.text('+.3f')} "
-                f"| {'PAIRED' if d.paired else 'DIFF'} | {stats.p_text(r.p)} | {stats.p_text(q)} | {stats.p_text(h)} |"
+                f"| {'PAIRED' if d.paired else 'DIFF'} | {_null_text(d)} | {stats.p_text(r.p)} | {stats.p_text(q)} "
+                f"| {stats.p_text(h)} |"
             )
         out.append("")
     return "\n".join(out)
+
+
+def _null_text(d: Difference) -> str:
+    return "0" if d.margin is None else f"−{d.margin:g} (within {d.margin:g})"
 
 
 def render(tables: list[Table], spec: Path) -> str:
@@ -304,7 +321,9 @@ def render(tables: list[Table], spec: Path) -> str:
         f"- MEAN: {stats.MEAN.caption()}.",
         f"- DIFF: {stats.DIFF.caption()}.",
         f"- PAIRED: {stats.PAIRED.caption()} (seed k starts from the same networks in both rows).",
-        "- p: against 0; BH (Benjamini-Hochberg) and Holm adjust it over the table's differences.",
+        "- p: against the null, 0 (a differs from b), or −margin (a comes within that margin of b, or above it:",
+        "  shown where the interval lies above −margin); BH (Benjamini-Hochberg) and Holm adjust it over the",
+        "  table's differences.",
         "",
     ]
     return "\n".join(head + [render_table(t) for t in tables])

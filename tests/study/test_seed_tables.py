@@ -101,6 +101,24 @@ def test_an_unpaired_difference_reads_every_seed_of_each_row_and_a_seeds_filter_
     assert "| 5 vs 3 |" in seed_tables.render_table(tables[0])
 
 
+def test_a_difference_with_a_margin_tests_within_the_margin_not_zero(tmp_path):
+    # near: each seed 0.02 (± 0.005) below plain's same seed: below it, and within 0.05 of it.
+    rng = np.random.default_rng(1)
+    base = rng.uniform(0.6, 0.8, 10)
+    below = base - 0.02 + rng.uniform(-0.005, 0.005, 10)
+    plain = _evaluations(tmp_path, "plain", {("OF5", k): (0.9, float(base[k])) for k in range(10)})
+    near = _evaluations(tmp_path, "near", {("OF5", k): (0.9, float(below[k])) for k in range(10)})
+    text = _table(plain, near).replace('group = "clean"', 'group = "perturbed"\nmargin = 0.05')
+    table = seed_tables.load_spec(_spec(tmp_path, text))[0]
+    data = {r.name: seed_tables.read_row(r) for r in table.rows}
+    against_zero, within = (seed_tables.difference(d, data) for d in table.differences)
+    assert (against_zero.low, against_zero.high) == (within.low, within.high) and within.high < 0
+    assert against_zero.null == 0 and against_zero.sign == -1  # below plain ...
+    assert within.null == -0.05 and within.low > -0.05 and within.p < 0.05  # ... and shown within 0.05 of it
+    rendered = seed_tables.render_table(table)
+    assert "| PAIRED | 0 |" in rendered and "| PAIRED | −0.05 (within 0.05) |" in rendered
+
+
 def test_a_row_reads_a_dose_json_by_run_name_beside_it_or_in_its_runs_folder(tmp_path):
     """sweeps.dose's records name their runs (an archive keeps them in runs/) and hold the scripted
     limit's rows: `runs` picks the row's runs by name, so neither a limit row nor a control's run
@@ -145,6 +163,8 @@ def test_a_rows_interval_is_the_same_in_every_table(files):
         (lambda t: t.replace("paired = true", 'paired = "yes"', 1), "paired must be true or false"),
         (lambda t: t + "[[table", "is not TOML"),
         (lambda t: t.replace('name = "method"', 'name = "plain"'), "two rows share a name"),
+        (lambda t: t.replace("paired = true", "paired = true\nmargin = 5", 1), "margin must be a number between 0"),
+        (lambda t: t.replace("paired = true", 'paired = true\nmargin = "0.05"', 1), "margin must be a number"),
     ],
 )
 def test_a_bad_spec_is_one_line_and_exit_2(files, capsys, mutate, message):
