@@ -25,16 +25,17 @@ hand from a command line:
     group = "all"
     paired = true                       # seed k starts from the same networks in a and b
     margin = 0.05                       # optional: a − b against −0.05 (a within 0.05 of b, or above), not 0
+    family = "within"                   # optional: its own family for BH and Holm (default: the table's)
 
 A paired difference bootstraps the per-seed differences over the seeds both rows have (stats.PAIRED);
 an unpaired one resamples each row's seeds apart (stats.DIFF). Means use stats.MEAN, each row
 bootstrapped on its own, so the same runs read the same in every table. A table's
-differences are its family for BH and Holm. A difference with a margin tests the dose report's
-"within 0.05" (study.dose_compare): shown where its interval lies above −margin. Paths in the spec
-are relative to the working directory, as `evaluate --json` wrote them. A `sweeps.dose evaluate`
-file (dose.json: its records name runs, and hold a scripted limit's rows too) serves as well with
-`runs`: a run is then the directory of that name beside the file, or in its `runs/` (an archive's
-layout).
+differences are its family for BH and Holm, or each `family` they name is. A difference with a
+margin tests the dose report's "within 0.05" (study.dose_compare): shown where its interval lies
+above −margin. Paths in the spec are relative to the working directory, as `evaluate --json`
+wrote them. A `sweeps.dose evaluate` file (dose.json: its records name runs, and hold a scripted
+limit's rows too) serves as well with `runs`: a run is then the directory of that name beside the
+file, or in its `runs/` (an archive's layout).
 """
 
 from __future__ import annotations
@@ -80,6 +81,7 @@ class Difference:
     group: str
     paired: bool
     margin: float | None = None  # the test's null is −margin (a within margin of b, or above) instead of 0
+    family: str = ""  # the differences of a table sharing a family are adjusted together (BH, Holm)
 
     @property
     def null(self) -> float:
@@ -127,7 +129,7 @@ def _row(entry: dict, where: str) -> Row:
 
 
 def _difference(entry: dict, where: str, names: set[str]) -> Difference:
-    _keys(entry, where, {"a", "b", "group", "paired"}, {"margin"})
+    _keys(entry, where, {"a", "b", "group", "paired"}, {"margin", "family"})
     a, b, group = (_text(entry, k, where) for k in ("a", "b", "group"))
     for name in (a, b):
         if name not in names:
@@ -139,7 +141,8 @@ def _difference(entry: dict, where: str, names: set[str]) -> Difference:
     margin = entry.get("margin")
     if margin is not None and (isinstance(margin, bool) or not isinstance(margin, int | float) or not 0 < margin < 1):
         raise SpecError(f"{where}: margin must be a number between 0 and 1, e.g. 0.05")
-    return Difference(a, b, group, entry["paired"], None if margin is None else float(margin))
+    family = _text(entry, "family", where) if "family" in entry else ""
+    return Difference(a, b, group, entry["paired"], None if margin is None else float(margin), family)
 
 
 def load_spec(path: Path) -> list[Table]:
@@ -274,7 +277,8 @@ def _row_lines(table: Table, group: str, data: dict[str, Seeds], summed: dict[st
 
 
 def render_table(table: Table) -> str:
-    """One table's Markdown: a block per group, then its differences with p, BH and Holm."""
+    """One table's Markdown: a block per group, then its differences with p, BH and Holm, a block
+    per family (in the order the spec first names each)."""
     data = {row.name: read_row(row) for row in table.rows}
     out = [f"## {table.title}", "", f'<a id="{table.id}"></a>', ""]
     for row in table.rows:
@@ -284,18 +288,22 @@ def render_table(table: Table) -> str:
     for group in table.groups:
         present = {r.name: data[r.name].success[group] for r in table.rows if group in data[r.name].success}
         out += [*_row_lines(table, group, data, seed_summary.summaries(present, apart=True)), ""]
-    if table.differences:
-        results = [difference(d, data) for d in table.differences]
+    families: dict[str, list[Difference]] = {}
+    for d in table.differences:
+        families.setdefault(d.family, []).append(d)
+    label = {r.name: r.label for r in table.rows}
+    for family, diffs in families.items():
+        results = [difference(d, data) for d in diffs]
         p = [r.p for r in results]
         bh, holm = stats.bh(p), stats.holm(p)
-        label = {r.name: r.label for r in table.rows}
+        named = f" {family!r}" if family else ""
         out += [
-            f"Differences (family: these {len(results)}, for BH and Holm):",
+            f"Differences (family{named}: these {len(results)}, for BH and Holm):",
             "",
             "| a − b | group | seeds | a − b [interval] | method | null | p | BH | Holm |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
-        for d, r, q, h in zip(table.differences, results, bh, holm):
+        for d, r, q, h in zip(diffs, results, bh, holm):
             n = f"{r.n} pairs" if d.paired else f"{len(data[d.a].seeds)} vs {len(data[d.b].seeds)}"
             out.append(
                 f"| {label[d.a]} − {label[d.b]} | {d.group} | {n} | {r.text('+.3f')} "

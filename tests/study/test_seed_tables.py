@@ -119,6 +119,18 @@ def test_a_difference_with_a_margin_tests_within_the_margin_not_zero(tmp_path):
     assert "| PAIRED | 0 |" in rendered and "| PAIRED | −0.05 (within 0.05) |" in rendered
 
 
+def test_a_named_family_is_adjusted_apart_from_the_tables_other_differences(files):
+    tmp_path, plain, method, _ = files
+    spec = _spec(tmp_path, _table(plain, method).replace('group = "clean"', 'group = "clean"\nfamily = "own"'))
+    table = seed_tables.load_spec(spec)[0]
+    data = {r.name: seed_tables.read_row(r) for r in table.rows}
+    p = [seed_tables.difference(d, data).p for d in table.differences]
+    text = seed_tables.render_table(table)
+    # Two families of one: each difference's Holm is its own p, not adjusted over both.
+    assert "family: these 1," in text and "family 'own': these 1," in text and "these 2" not in text
+    assert text.count(f"| {stats.p_text(p[1])} | {stats.p_text(p[1])} | {stats.p_text(p[1])} |") == 1
+
+
 def test_a_row_reads_a_dose_json_by_run_name_beside_it_or_in_its_runs_folder(tmp_path):
     """sweeps.dose's records name their runs (an archive keeps them in runs/) and hold the scripted
     limit's rows: `runs` picks the row's runs by name, so neither a limit row nor a control's run
