@@ -44,9 +44,10 @@ class Agent(Protocol):
         ...
 
     def evaluate(
-        self, state: Any, rng: jax.Array, perturbations: pert.Perturbation | None = None
+        self, state: Any, rng: jax.Array, perturbations: pert.Perturbation | None = None, unscored: int = 1
     ) -> dict[str, jax.Array]:
-        """Deterministic episodes per robot: `{all,clean,perturbed}_{score,score_std,success,length}`."""
+        """Deterministic episodes per robot: `{all,clean,perturbed}_{score,score_std,success,length}`;
+        `unscored`: envs.episodes.run_episodes's (an observation that remembers the last episode)."""
         ...
 
     def policies(self, state: Any) -> dict[str, tuple[Any, Any]]:

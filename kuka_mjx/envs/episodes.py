@@ -9,7 +9,10 @@ privileged controller may read the simulator (`state.info`, `state.pipeline_stat
 
 An observation that remembers the last episode (the task's `memory_fields`: "last-reach") would
 see nothing in a fresh one, which no robot in training does after its first: each robot then plays
-one unscored episode first and the scored one starts from what it left.
+`unscored` episodes first (one by default), each starting from what the last left, and the scored
+one starts from what the last of them left. With one, the scored reach is a robot's second, whose
+reading comes from where its first, blind, reach ended; with two, its third; with none, the blind
+first itself.
 """
 
 from __future__ import annotations
@@ -28,13 +31,14 @@ Act = Callable[[State], jax.Array]
 
 
 def run_episodes(
-    env: Env, perturbations: pert.Perturbation, rng: jax.Array, episodes: int, act: Act
+    env: Env, perturbations: pert.Perturbation, rng: jax.Array, episodes: int, act: Act, unscored: int = 1
 ) -> dict[str, jax.Array]:
     """`{group}_score / _score_std / _success / _length` for all robots and the clean and perturbed
-    groups (nan for a group without robots), over `episodes` episodes per robot."""
+    groups (nan for a group without robots), over `episodes` episodes per robot; for an observation
+    that remembers the last episode, each after `unscored` unscored ones (scored_start)."""
     copies = jax.tree.map(lambda x: jnp.concatenate([x] * episodes), perturbations)
     batch = RobotBatch(env, copies)
-    score, length, success, _ = _play(batch, scored_start(batch, rng, act), act, ())
+    score, length, success, _ = _play(batch, scored_start(batch, rng, act, unscored), act, ())
     out: dict[str, jax.Array] = {}
     for group, mask in batch.group_masks().items():
         m = mask.astype(jnp.float32)
@@ -51,19 +55,21 @@ def run_episodes(
     return out
 
 
-def scored_start(batch: RobotBatch, rng: jax.Array, act: Act) -> State:
+def scored_start(batch: RobotBatch, rng: jax.Array, act: Act, unscored: int = 1) -> State:
     """The state a scored episode starts from: a fresh reset, or, for an observation that remembers
-    the last episode (the task's `memory_fields`), a fresh reset observing what one unscored
-    episode of `act` left."""
+    the last episode (the task's `memory_fields`), a fresh reset observing what the last of
+    `unscored` unscored episodes of `act` left, each of them starting from what the one before left."""
+    if unscored < 0:
+        raise ValueError(f"unscored episodes must be >= 0, got {unscored}")
     state = batch.reset(rng)
     task = batch.unwrapped
     memory = memory_fields(task)
-    if not memory:
-        return state
-    *_, left = _play(batch, state, act, memory)
-    state = batch.reset(jax.random.fold_in(rng, 1))
-    info = {**state.info, **left}
-    return state.replace(info=info, obs=task.with_memory(state.obs, info))
+    for k in range(unscored if memory else 0):  # a fresh block each time; the memory carries on
+        *_, left = _play(batch, state, act, memory)
+        state = batch.reset(jax.random.fold_in(rng, k + 1))
+        info = {**state.info, **left}
+        state = state.replace(info=info, obs=task.with_memory(state.obs, info))
+    return state
 
 
 def _play(

@@ -57,6 +57,7 @@ from kuka_mjx.envs.reach_config import (
     CALIBRATION_SIZE,
     JOINT_SPEEDS,
     LAST_REACH_SIZE,
+    MEMORY_FIELDS,
     OBS_SIZE,
     OBSERVATIONS,
     ORIGINAL_MAX_JOINT_SPEED,
@@ -135,7 +136,7 @@ class ReachEnv(Env):
         """The `state.info` entries an observation carries from one episode into the next (the
         last reach's reading): a fresh reset zeroes them, so an evaluation that starts robots
         afresh plays one episode before it scores (kuka_mjx.envs.episodes)."""
-        return ("last_reach",) if self.config.observation == "last-reach" else ()
+        return MEMORY_FIELDS.get(self.config.observation, ())
 
     def with_memory(self, obs: jax.Array, info: dict[str, Any]) -> jax.Array:
         """`obs` of a fresh reset (one robot's or a batch's) observing what `info`'s memory fields

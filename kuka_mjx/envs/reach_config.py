@@ -35,6 +35,9 @@ ORACLE_SIZE = 3 + OBS_SIZE  # the true mean command and sensing errors the "orac
 GROUP_SIZE = 1  # the "group" observation's flag: 1 on a perturbed robot, 0 on a clean one
 CALIBRATION_SIZE = 3  # the "calibration" observation's reading: measured less believed fingertip, metres
 LAST_REACH_SIZE = CALIBRATION_SIZE  # the "last-reach" observation's reading: the same difference, at a reach's end
+# The observations that carry something from one episode into the next, and the `state.info` fields
+# that carry it (ReachEnv.memory_fields).
+MEMORY_FIELDS: dict[str, tuple[str, ...]] = {"last-reach": ("last_reach",)}
 
 
 @dataclasses.dataclass(frozen=True)

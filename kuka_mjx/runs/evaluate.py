@@ -82,7 +82,7 @@ def _evaluator(static: TrainConfig) -> tuple[Any, Callable, Callable]:
     """The algorithm of `static` (a static key, episodes included), its jitted evaluation and
     init: traced and compiled once per process, not once per call (transfer, tests, the fuzz)."""
     algo = make_algo(static)
-    return algo, jax.jit(algo.evaluate), jax.jit(algo.init)
+    return algo, jax.jit(algo.evaluate, static_argnames="unscored"), jax.jit(algo.init)
 
 
 def evaluate_runs(
@@ -111,10 +111,13 @@ def evaluate_matrix(
     columns: list[tuple[str, float | None] | None],
     done: Callable[[Path, list[dict[str, Any]]], None] | None = None,
     initial: bool = False,
+    unscored: int = 1,
 ) -> list[list[dict[str, Any]]]:
     """Each run under each column's (scenario, magnitude), None being the run's own; one
     compiled evaluation serves them all. `done(run_dir, rows)` is called after each run.
-    `initial`: the runs' step-0 networks (rebuilt from each seed), not their checkpoints."""
+    `initial`: the runs' step-0 networks (rebuilt from each seed), not their checkpoints.
+    `unscored`: the episodes an observation that remembers the last plays before each scored one
+    (kuka_mjx.envs.episodes; one by default, as in training's own evaluations)."""
     configs = [run_io.load_config(d) if initial else run_io.load_resumable(d) for d in run_dirs]
     statics = {dataclasses.replace(c, eval_episodes=episodes).static_key() for c in configs}
     if len(statics) != 1:
@@ -135,7 +138,7 @@ def evaluate_matrix(
         rows = []
         for column, target in zip(columns, targets):
             scenario = config.make_scenario() if target is None else target
-            out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed), scenario.stacked(OBS_SIZE)))
+            out = jax.device_get(evaluate(ts, jax.random.PRNGKey(seed), scenario.stacked(OBS_SIZE), unscored=unscored))
             row: dict[str, Any] = {"run": str(run_dir), "env_steps": int(ts.env_steps), "episodes_per_robot": episodes}
             if column is not None:
                 row["under"] = {"scenario": column[0], "magnitude": column[1]}

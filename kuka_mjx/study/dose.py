@@ -10,7 +10,10 @@ leaves runs named `<kind><count>-m<magnitude>-s<seed>` beside `base-s<seed>`. Tw
    robot give 600 episodes per group whatever the count (a group of 5 robots at 20 episodes has
    100). One evaluation seed for every run: every run meets the same block poses. The rows go to
    RESULTS/dose.json, written after each run, so an interrupted evaluation resumes. A control run
-   (study/controls.py) is evaluated on its own robots and errors instead.
+   (study/controls.py) is evaluated on its own robots and errors instead. A robot whose observation
+   remembers the last episode (last-reach) plays one unscored episode before each scored one, so the
+   scored reach is its second; `--unscored N` scores another (N = 2: its third) of those runs alone,
+   into RESULTS/dose-unscored<N>.json.
 2. `cells` (what the runs' names say: study/dose_grid.py) and `render` turn dose.json into each
    group's mean success over seeds per (kind, count,
    magnitude) with its interval (stats.MEAN), its seed-paired difference from base (stats.PAIRED:
@@ -46,7 +49,7 @@ from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study import dose_budgets, dose_compare, stats
 from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_breaking import BREAK_DROP, Breaking, breaking, crossing
-from kuka_mjx.study.dose_eval import evaluate
+from kuka_mjx.study.dose_eval import MAX_UNSCORED, evaluate
 from kuka_mjx.study.dose_grid import (
     BORROWED_FILE,
     DOSE_FILE,
@@ -332,6 +335,10 @@ def _main(argv: list[str] | None) -> int:
                    help="evaluate: episodes per robot in each condition (default 20: 600 per group)")  # fmt: skip
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=1000,
                    help="evaluate: evaluation seed, the block poses drawn (default 1000)")  # fmt: skip
+    p.add_argument("--unscored", type=cli.bounded(0, MAX_UNSCORED), default=1,
+                   help="evaluate: episodes a robot whose observation remembers the last (last-reach) plays"
+                   " before each scored one (default 1: the scored reach is its second; 2: its third; 0: its"
+                   " blind first); another than 1 evaluates only those runs, into dose-unscored<N>.json")  # fmt: skip
     p.add_argument("--reps", type=cli.bounded(100, 1_000_000), default=stats.REPS,
                    help=f"report: bootstrap resamples per interval (default {stats.REPS})")  # fmt: skip
     args = p.parse_args(argv)
@@ -344,6 +351,8 @@ def _main(argv: list[str] | None) -> int:
         p.error(f"{args.step} takes {takes.get(args.step, 'one results directory')}")
     if (args.runs is not None) != (args.step == "borrow"):
         p.error("--runs goes with borrow, and borrow needs it")
+    if args.unscored != 1 and args.step != "evaluate":
+        p.error("--unscored goes with evaluate")
     for d in args.results[:1] if args.step in ("archive", "borrow") else args.results:  # they make DEST
         if not d.is_dir():
             p.error(f"{d} is not a directory")
@@ -351,7 +360,7 @@ def _main(argv: list[str] | None) -> int:
     try:
         if args.step == "evaluate":
             enable_compilation_cache()
-            evaluate(results, args.episodes, args.seed)
+            evaluate(results, args.episodes, args.seed, unscored=args.unscored)
         elif args.step == "budgets":
             print(dose_budgets.render(*args.results, reps=args.reps))
         elif args.step == "borrow":

@@ -1,6 +1,7 @@
 """Step 1 of a dose study (`sweeps.dose evaluate`): every complete grid run's final policy
 re-evaluated, and the scripted physical limit at each of the grid's (kind, magnitude); rows to
-RESULTS/dose.json after each run, so an interrupted evaluation resumes."""
+RESULTS/dose.json after each run, so an interrupted evaluation resumes. With `--unscored N` the runs
+whose observation remembers the last episode are scored on another reach (RESULTS/dose-unscored<N>.json)."""
 
 from __future__ import annotations
 
@@ -14,36 +15,56 @@ import jax
 from kuka_mjx import envs
 from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.episodes import run_episodes
+from kuka_mjx.envs.reach_config import MEMORY_FIELDS
 from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.runs.config import config_from_json
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, grid_runs, parse_run, read_rows
+from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, UNSCORED_FILE, borrowed, grid_runs, parse_run, read_rows
+
+MAX_UNSCORED = 10  # unscored episodes before each scored one: a reach the reading has settled by
 
 
 def evaluate(
-    results: Path, episodes: int = 20, seed: int = 1000, log: Callable[[str], None] = print, limit: bool = True
+    results: Path,
+    episodes: int = 20,
+    seed: int = 1000,
+    log: Callable[[str], None] = print,
+    limit: bool = True,
+    unscored: int = 1,
 ) -> Path:
     """Re-evaluate every complete grid run not yet in RESULTS/dose.json (see the module doc) and, with
-    `limit`, the scripted physical limit at each of the grid's (kind, magnitude)."""
-    path = results / DOSE_FILE
+    `limit`, the scripted physical limit at each of the grid's (kind, magnitude).
+
+    `unscored` (kuka_mjx.envs.episodes): the episodes a robot whose observation remembers the last
+    plays before each scored one. Another number than the default 1 evaluates only those runs (the
+    others' figures would not change) trained here, not borrowed (their policies stay in their
+    report), into RESULTS/dose-unscored<N>.json, and no limit (the scripted controller observes nothing).
+    """
+    path = results / (DOSE_FILE if unscored == 1 else UNSCORED_FILE.format(unscored))
     rows = read_rows(path)
     done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
     todo = [p for p in grid_runs(results) if p.name not in done]
+    if unscored != 1:
+        lent = {name for names in borrowed(results).values() for name in names}
+        todo = [p for p in todo if p.name not in lent and config_from_json(p).env.observation in MEMORY_FIELDS]
+        limit = False
     log(f"dose: {len(done)} run(s) evaluated already, {len(todo)} to evaluate ({episodes} episodes per robot)")
     for i, run in enumerate(todo, 1):
         g = parse_run(run.name)
         assert g is not None  # grid_runs keeps only these
         if g.control is not None:  # each robot's policy under its own error, as trained
-            row = _evaluate_control(run, episodes, seed)
+            row = _evaluate_control(run, episodes, seed, unscored)
         else:
             columns: list[tuple[str, float | None]] = [("base", None)]
             if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
                 columns.append((f"{g.kind}{config_from_json(run).robots}", g.magnitude))
-            (matrix,) = evaluate_matrix([run], episodes, seed, columns)
+            (matrix,) = evaluate_matrix([run], episodes, seed, columns, unscored=unscored)
             row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
             for group, col in zip(GROUPS, matrix):
                 row[group] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
+        if config_from_json(run).env.observation in MEMORY_FIELDS:
+            row["unscored"] = unscored  # what the scored reach followed
         rows = [r for r in rows if r["run"] != run.name] + [row]
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
         log(f"[{i}/{len(todo)}] {run.name}: " + "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row))
@@ -53,14 +74,14 @@ def evaluate(
     return path
 
 
-def _evaluate_control(run: Path, episodes: int, seed: int) -> dict:
+def _evaluate_control(run: Path, episodes: int, seed: int, unscored: int) -> dict:
     """A control run on its own robots and errors: a policy per robot (independent) or a team that
     is all perturbed (alone) cannot be moved onto other robots. Episodes per robot are raised so
     its smallest group gets as many episodes as a shared run's (`episodes` x 30)."""
     config = config_from_json(run)
     sizes = [n for n in config.make_scenario().group_sizes.values() if n > 0]
     per_robot = math.ceil(episodes * pert.DEFAULT_ROBOTS / min(sizes))
-    (matrix,) = evaluate_matrix([run], per_robot, seed, [None])
+    (matrix,) = evaluate_matrix([run], per_robot, seed, [None], unscored=unscored)
     row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed,
            "control_episodes_per_robot": per_robot}  # fmt: skip
     for group in GROUPS:  # a group without robots too (alone's clean, clean-alone's perturbed): 0 episodes, nan

@@ -22,6 +22,9 @@ from kuka_mjx.study.controls import CLEAN_ALONE
 from kuka_mjx.study.plan import RUN_DIR
 
 DOSE_FILE = "dose.json"
+# `sweeps.dose evaluate --unscored N` (N != 1): the runs whose observation remembers the last episode,
+# each scored reach after N unscored ones, in a file of their own (dose.json keeps the default, 1).
+UNSCORED_FILE = "dose-unscored{}.json"
 REPORT_FILE = "DOSE.md"  # `sweeps.dose report` writes it beside dose.json
 ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside dose.json
 ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
@@ -86,7 +89,8 @@ def grid_runs(results: Path) -> list[Path]:
 
 def archive(results: Path, dest: Path) -> int:
     """Copy what the report needs of `results` to `dest`: each complete grid run's small files
-    (ARCHIVED_RUN_FILES) to DEST/runs/<run>/, and dose.json, DOSE.md and the phase maps beside them.
+    (ARCHIVED_RUN_FILES) to DEST/runs/<run>/, and dose.json (and any dose-unscored<N>.json), DOSE.md and
+    the phase maps beside them.
     `report` and `budgets` then read `dest` as they read `results`; `evaluate` cannot (no policy).
     Refuses, changing nothing, when DEST/dose.json holds an evaluation that RESULTS/dose.json lacks
     (the copy would drop it). Returns the number of runs copied."""
@@ -106,6 +110,7 @@ def archive(results: Path, dest: Path) -> int:
     copies += [
         (path, dest / path.name) for path in (results / DOSE_FILE, results / REPORT_FILE, results / BORROWED_FILE)
     ]
+    copies += [(path, dest / path.name) for path in sorted(results.glob(UNSCORED_FILE.format("*")))]
     copies += [(path, dest / path.name) for path in sorted(results.glob("dose_*.png"))]
     for src, dst in copies:
         if src.is_file():  # each file whole or not at all (a full disk leaves the old copy)

@@ -30,8 +30,11 @@ RUN_DIR = re.compile(
 )
 # What sweeps.report and sweeps.dose write next to the runs, and the re-evaluations they read (README's
 # workflow: kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json; `sweeps.dose
-# borrow` keeps borrowed.json beside dose.json); anything else makes a directory "not a sweep".
-REPORT_FILES = re.compile(r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json|borrowed\.json)$")
+# borrow` keeps borrowed.json beside dose.json, `evaluate --unscored N` dose-unscored<N>.json); anything else
+# makes a directory "not a sweep".
+REPORT_FILES = re.compile(
+    r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json|dose-unscored[0-9]+\.json|borrowed\.json)$"
+)
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.
 MAX_SEEDS = 10_000

@@ -367,3 +367,41 @@ def test_last_reach_observation_carries_each_reach_s_end_into_the_next_episode()
     np.testing.assert_allclose(np.asarray(start.obs[1, 9:]), reading, atol=1e-6)
     np.testing.assert_allclose(np.asarray(start.info["last_reach"][1]), reading, atol=1e-6)
     assert int(start.info["steps"][1]) == 0  # a fresh episode, remembering the last
+
+
+def test_unscored_episodes_decide_which_reach_is_scored():
+    """`scored_start(..., unscored=N)` starts the scored episode from what the N-th unscored one
+    left: with none, the blind first reach (no reading); with two, the third, whose reading comes
+    from where the second ended, not the first. A controller that moves one way while it has no
+    reading and the other once it has one makes the first two reaches end apart."""
+    from kuka_mjx.envs.episodes import scored_start
+    from kuka_mjx.envs.reach import ReachConfig
+    from kuka_mjx.envs.wrappers import RobotBatch, training_env
+
+    steps = 25
+    env = ReachEnv(ReachConfig(observation="last-reach", calibration_noise=0.0, max_episode_steps=steps))
+    every = pert.scenario("EF5", ROBOTS, magnitude=0.1).stacked(OBS_SIZE)
+    two = jax.tree.map(lambda x: x[jnp.array([0, ROBOTS - 1])], every)  # a clean robot, a perturbed one
+    blind, read = jnp.array([1.0, 0.6, -1.0, 0.0]), jnp.array([-1.0, -0.6, -1.0, 0.0])
+
+    def act(state):
+        has_reading = jnp.abs(state.obs[:, OBS_SIZE:]).sum(-1, keepdims=True) > 0
+        return jnp.where(has_reading, read, blind)
+
+    batch = training_env(env, two)  # the same controller auto-reset: the reading each episode starts with
+    step = jax.jit(lambda s: batch.step(s, act(s)))
+    state = jax.jit(batch.reset)(jax.random.PRNGKey(0))
+    starts = []
+    for t in range(2 * steps + 1):
+        if t % steps == 0:
+            starts.append(np.asarray(state.obs[1, OBS_SIZE:]))
+        state = step(state)
+    first_end, second_end = starts[1], starts[2]
+    assert np.linalg.norm(first_end - second_end) > 1e-3  # the two reaches ended apart
+
+    for unscored, expected in ((0, np.zeros(3)), (1, first_end), (2, second_end)):
+        start = jax.jit(lambda rng, n=unscored: scored_start(RobotBatch(env, two), rng, act, n))(jax.random.PRNGKey(1))
+        np.testing.assert_allclose(np.asarray(start.obs[1, OBS_SIZE:]), expected, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(start.obs[0, OBS_SIZE:]), 0.0, atol=1e-6)  # a clean robot reads 0
+    with pytest.raises(ValueError, match="unscored"):
+        scored_start(RobotBatch(env, two), jax.random.PRNGKey(1), act, -1)

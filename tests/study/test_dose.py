@@ -347,10 +347,12 @@ def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_pat
     _write(results, _grid(np.random.default_rng(4), seeds=4))
     (results / "base-s0" / "checkpoint_0").mkdir()  # a checkpoint is left behind
     (results / "DOSE.md").write_text("# the report\n")
+    (results / "dose-unscored2.json").write_text("[]\n")  # another reach scored (evaluate --unscored 2)
     assert dose.main(["archive", str(results), str(kept)]) == 0
     assert "archived 20 run(s)" in capsys.readouterr().out
     assert sorted(p.name for p in (kept / "runs" / "base-s0").iterdir()) == ["config.json", "final.json"]
     assert (kept / "DOSE.md").read_text() == "# the report\n"
+    assert (kept / "dose-unscored2.json").read_text() == "[]\n"
     assert [p.name for p in dose.grid_runs(kept)] == [p.name for p in dose.grid_runs(results)]
     mine, theirs = (dose.render(d, reps=200, figures=False).split("\n", 1)[1] for d in (results, kept))
     assert mine == theirs  # everything below the title, which names the directory
@@ -402,6 +404,8 @@ def test_borrow_copies_evaluated_runs_and_rows_and_the_report_names_them(tmp_pat
         (["borrow", str(source), str(source), "--runs", "base-s*"], "the source itself"),
         (["borrow", str(source), str(dest)], "--runs"),
         (["report", str(dest), "--runs", "base-s*"], "--runs"),
+        (["report", str(dest), "--unscored", "2"], "--unscored goes with evaluate"),
+        (["evaluate", str(dest), "--unscored", "11"], "must be in [0, 10]"),
     ):
         with pytest.raises(SystemExit) as e:
             dose.main(bad)

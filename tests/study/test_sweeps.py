@@ -507,6 +507,11 @@ def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_r
     assert dose.cells(out)[1]  # every row, the clean-alone's and the grid's, reads back
     assert dose.clean_alone(out) == {robots: {0: row["clean"]["success"]}}
     assert "| 2 | perturbed |" in dose.render(out, reps=200, figures=False)
+    # another reach scored (--unscored): only runs whose observation remembers the last are evaluated
+    # again, into a file of their own (none here), and dose.json is left as it was
+    before = (out / dose.DOSE_FILE).read_text()
+    dose.evaluate(out, episodes=1, log=lambda _: None, unscored=2)
+    assert not (out / "dose-unscored2.json").exists() and (out / dose.DOSE_FILE).read_text() == before
 
 
 def test_groups_never_mix_static_configs():

@@ -65,7 +65,7 @@ class IndependentPPO(PPO):
         return policy
 
     def evaluate(
-        self, ts: TrainState, rng: jax.Array, perturbations: pert.Perturbation | None = None
+        self, ts: TrainState, rng: jax.Array, perturbations: pert.Perturbation | None = None, unscored: int = 1
     ) -> dict[str, jax.Array]:
         """PPO's evaluation, robot i acting with its own policy in each of its episodes."""
         if perturbations is None:
@@ -78,7 +78,7 @@ class IndependentPPO(PPO):
             actions = jax.vmap(lambda o: policy(o, rng)[0])(obs)
             return actions.reshape((-1,) + actions.shape[2:])
 
-        return run_episodes(self.env, perturbations, rng, self.eval_episodes, act)
+        return run_episodes(self.env, perturbations, rng, self.eval_episodes, act, unscored)
 
     def policies(self, ts: TrainState) -> dict[str, tuple[Any, Any]]:
         """One deterministic policy per robot, `robot-00`, `robot-01`, ...: (params, normalizer)."""

@@ -311,19 +311,24 @@ class PPO:
     # -- evaluation ---------------------------------------------------------------
 
     def evaluate(
-        self, ts: TrainState, rng: jax.Array, perturbations: pert.Perturbation | None = None
+        self, ts: TrainState, rng: jax.Array, perturbations: pert.Perturbation | None = None, unscored: int = 1
     ) -> dict[str, jax.Array]:
         """Deterministic episodes with fresh blocks, each robot under its own perturbation.
 
         Every robot runs `self.eval_episodes` episodes; scores, success and lengths are
         reported for all robots and for the clean and perturbed groups separately.
         `perturbations` (stacked per robot, as the training batch's) evaluates the policy under
-        other errors than it trained with; the groups are then that stack's.
+        other errors than it trained with; the groups are then that stack's. `unscored`: the
+        episodes an observation that remembers the last plays before each scored one (run_episodes).
         """
         if perturbations is None:
             perturbations = perturbations_of(ts.env_state)
         policy = self.make_policy((ts.normalizer, ts.params.policy), deterministic=True)
-        return run_episodes(self.env, perturbations, rng, self.eval_episodes, lambda state: policy(state.obs, rng)[0])
+
+        def act(state: Any) -> jax.Array:
+            return policy(state.obs, rng)[0]
+
+        return run_episodes(self.env, perturbations, rng, self.eval_episodes, act, unscored)
 
     def policies(self, ts: TrainState) -> dict[str, tuple[Any, Any]]:
         """The deterministic policy to export, as (policy params, normaliser): one, shared, named ""."""
