@@ -22,7 +22,7 @@ from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
 from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, UNSCORED_FILE, borrowed, grid_runs, parse_run, read_rows
 
-MAX_UNSCORED = 10  # unscored episodes before each scored one: a reach the reading has settled by
+MAX_UNSCORED = 10  # --unscored's bound: far past the third reach, where the success settled in a diagnostic chain
 
 
 def evaluate(
