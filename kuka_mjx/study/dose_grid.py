@@ -92,19 +92,20 @@ def archive(results: Path, dest: Path) -> int:
     (ARCHIVED_RUN_FILES) to DEST/runs/<run>/, and dose.json (and any dose-unscored<N>.json), DOSE.md and
     the phase maps beside them.
     `report` and `budgets` then read `dest` as they read `results`; `evaluate` cannot (no policy).
-    Refuses, changing nothing, when DEST/dose.json holds an evaluation that RESULTS/dose.json lacks
-    (the copy would drop it). Returns the number of runs copied."""
+    Refuses, changing nothing, when DEST/dose.json (or a dose-unscored<N>.json) holds an evaluation
+    that the same file of RESULTS lacks (the copy would drop it). Returns the number of runs copied."""
     if dest.resolve() == results.resolve():
         raise RunError(f"{dest} is the results directory itself; archive into another directory")
     mine = read_rows(results / DOSE_FILE)
     if not mine:
         raise RunError(f"{results / DOSE_FILE} holds no evaluation (run `python -m sweeps.dose evaluate` first)")
-    lost = sorted({r["run"] for r in read_rows(dest / DOSE_FILE)} - {r["run"] for r in mine})
-    if lost:
-        raise RunError(
-            f"{dest / DOSE_FILE} holds {len(lost)} evaluation(s) that {results / DOSE_FILE} lacks ({lost[0]}, ...);"
-            " copy them into the results directory first"
-        )
+    for name in [DOSE_FILE] + [p.name for p in sorted(dest.glob(UNSCORED_FILE.format("*")))]:
+        lost = sorted({r["run"] for r in read_rows(dest / name)} - {r["run"] for r in read_rows(results / name)})
+        if lost:
+            raise RunError(
+                f"{dest / name} holds {len(lost)} evaluation(s) that {results / name} lacks ({lost[0]}, ...);"
+                " copy them into the results directory first"
+            )
     runs = grid_runs(results)
     copies = [(run / name, dest / ARCHIVE_RUNS / run.name / name) for run in runs for name in ARCHIVED_RUN_FILES]
     copies += [

@@ -365,6 +365,13 @@ def test_an_archive_reports_as_its_results_and_never_drops_an_evaluation(tmp_pat
     err = capsys.readouterr().err
     assert e.value.code == 2 and "OF5-m0.016-s0" in err and err.count("\n") == 1, err
     assert len(json.loads((kept / dose.DOSE_FILE).read_text())) == len(rows)  # unchanged
+    (kept / dose.DOSE_FILE).write_text(json.dumps(rows[:-1]))
+    (kept / "dose-unscored2.json").write_text(json.dumps([rows[0]]))  # a third-reach row results lacks
+    with pytest.raises(SystemExit) as e:
+        dose.main(["archive", str(results), str(kept)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "dose-unscored2.json" in err and err.count("\n") == 1, err
+    assert len(json.loads((kept / "dose-unscored2.json").read_text())) == 1  # unchanged
     for argv in (["archive", str(results)], ["archive", str(results), str(results)]):
         with pytest.raises(SystemExit) as e:
             dose.main(argv)
