@@ -53,17 +53,18 @@ def evaluate(
     for i, run in enumerate(todo, 1):
         g = parse_run(run.name)
         assert g is not None  # grid_runs keeps only these
+        config = config_from_json(run)
         if g.control is not None:  # each robot's policy under its own error, as trained
             row = _evaluate_control(run, episodes, seed, unscored)
         else:
             columns: list[tuple[str, float | None]] = [("base", None)]
             if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
-                columns.append((f"{g.kind}{config_from_json(run).robots}", g.magnitude))
+                columns.append((f"{g.kind}{config.robots}", g.magnitude))
             (matrix,) = evaluate_matrix([run], episodes, seed, columns, unscored=unscored)
             row = {"run": run.name, "env_steps": matrix[0]["env_steps"], "episodes_per_robot": episodes, "seed": seed}
             for group, col in zip(GROUPS, matrix):
                 row[group] = {k: col["all"][k] for k in ("episodes", "success", "score", "length")}
-        if config_from_json(run).env.observation in MEMORY_FIELDS:
+        if config.env.observation in MEMORY_FIELDS:
             row["unscored"] = unscored  # what the scored reach followed
         rows = [r for r in rows if r["run"] != run.name] + [row]
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
