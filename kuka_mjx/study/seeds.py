@@ -39,6 +39,9 @@ def seed_successes(evaluations: Path, group: str = "all", scenario: str | None =
         records = [r for r in records if config_from_json(Path(r["run"])).scenario == scenario]
         if not records:
             raise ValueError(f"{evaluations} has no run of scenario {scenario}")
+    lacking = [r["run"] for r in records if group not in r]
+    if lacking:  # e.g. --group perturbed on runs with no perturbed robot
+        raise ValueError(f"{evaluations}: {len(lacking)} run(s) have no {group} group, the first {lacking[0]}")
     return [r["run"] for r in records], np.array([r[group]["success"] for r in records], float)
 
 

@@ -62,3 +62,11 @@ def test_scenario_filter_and_difference_column(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         seeds.main(["--against", "other", plain])
     assert e.value.code == 2
+
+
+def test_a_group_the_runs_lack_is_one_line_naming_it(tmp_path, capsys):
+    path = tmp_path / "e.json"
+    path.write_text(json.dumps([{"run": "base-s0", "all": {"success": 1.0}, "clean": {"success": 1.0}}]))
+    assert seeds.main(["--group", "perturbed", f"base={path}"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "1 run(s) have no perturbed group, the first base-s0" in err
