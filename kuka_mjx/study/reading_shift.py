@@ -10,7 +10,8 @@ on the arm's pose, so a policy fed the last reach's reading sees something other
 would show it. This plays one reach per robot with the scripted controller (envs/scripted.py, which
 knows its error), noise-free, every robot under the error, and prints how far, in mm, the reading
 where that reach ended lies from the check's at the start pose: min, median and max over robots,
-and the share of those reaches that reached the block. docs/dose/README.md quotes it.
+and how often the controller's reaches reach the block (one more per robot, `run_episodes`' scored
+one: another block), since a reach that misses ends somewhere else. docs/dose/README.md quotes it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ MAX_ROBOTS = 1024
 
 def shifts(kind: str, magnitude: float, robots: int = 60, seed: int = 0) -> tuple[np.ndarray, float]:
     """Each robot's |last reach's reading − the check's at the start pose| in metres, after one
-    scripted reach from the start pose, and the share of those reaches that reached the block."""
+    scripted reach from the start pose, and the scripted controller's success (one more reach per robot)."""
     sensor_size, ended, start, reached = _programs()
     perturbations = pert.scenario(f"{kind}{robots}", robots, magnitude).stacked(sensor_size)
     rng = jax.random.PRNGKey(seed)
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{args.kind} at {args.magnitude:g}, {args.robots} robots: the last reach's reading lies "
         f"{mm.min():.1f} / {np.median(mm):.1f} / {mm.max():.1f} mm (min / median / max) from the check's "
-        f"at the start pose; {reached:.0%} of the reaches reached the block"
+        f"at the start pose; the controller's reaches reach the block {reached:.0%} of the time"
     )
     return 0
 
