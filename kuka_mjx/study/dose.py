@@ -330,7 +330,8 @@ def _main(argv: list[str] | None) -> int:
         " budgets: SHORT LONG; archive: RESULTS DEST; borrow: SOURCE DEST",
     )
     p.add_argument("--runs", type=_globs, help="borrow: the runs (and limit rows) to copy, a comma list of"
-                   " name globs, e.g. 'base-s*,EF5-m0.1-s*,limit-*'")  # fmt: skip
+                   " name globs, e.g. 'base-s*,EF5-m0.1-s*,limit-*'; evaluate: only the runs they match"
+                   " (and no limit rows)")  # fmt: skip
     p.add_argument("--episodes", type=cli.bounded(1, validate.MAX_EPISODES), default=20,
                    help="evaluate: episodes per robot in each condition (default 20: 600 per group)")  # fmt: skip
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=1000,
@@ -349,8 +350,10 @@ def _main(argv: list[str] | None) -> int:
     }
     if len(args.results) != (2 if args.step in takes else 1):
         p.error(f"{args.step} takes {takes.get(args.step, 'one results directory')}")
-    if (args.runs is not None) != (args.step == "borrow"):
-        p.error("--runs goes with borrow, and borrow needs it")
+    if args.step == "borrow" and args.runs is None:
+        p.error("borrow needs --runs: which runs to copy")
+    if args.runs is not None and args.step not in ("borrow", "evaluate"):
+        p.error("--runs goes with borrow or evaluate")
     if args.unscored != 1 and args.step != "evaluate":
         p.error("--unscored goes with evaluate")
     for d in args.results[:1] if args.step in ("archive", "borrow") else args.results:  # they make DEST
@@ -360,7 +363,7 @@ def _main(argv: list[str] | None) -> int:
     try:
         if args.step == "evaluate":
             enable_compilation_cache()
-            evaluate(results, args.episodes, args.seed, unscored=args.unscored)
+            evaluate(results, args.episodes, args.seed, unscored=args.unscored, runs=args.runs)
         elif args.step == "budgets":
             print(dose_budgets.render(*args.results, reps=args.reps))
         elif args.step == "borrow":

@@ -5,6 +5,7 @@ whose observation remembers the last episode are scored on another reach (RESULT
 
 from __future__ import annotations
 
+import fnmatch
 import json
 import math
 from collections.abc import Callable
@@ -17,7 +18,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.episodes import run_episodes
 from kuka_mjx.envs.reach_config import MEMORY_FIELDS
 from kuka_mjx.envs.scripted import limit_controller
-from kuka_mjx.runs.config import config_from_json
+from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
 from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, UNSCORED_FILE, borrowed, grid_runs, parse_run, read_rows
@@ -32,6 +33,7 @@ def evaluate(
     log: Callable[[str], None] = print,
     limit: bool = True,
     unscored: int = 1,
+    runs: list[str] | None = None,
 ) -> Path:
     """Re-evaluate every complete grid run not yet in RESULTS/dose.json (see the module doc) and, with
     `limit`, the scripted physical limit at each of the grid's (kind, magnitude).
@@ -40,11 +42,18 @@ def evaluate(
     plays before each scored one. Another number than the default 1 evaluates only those runs (the
     others' figures would not change) trained here, not borrowed (their policies stay in their
     report), into RESULTS/dose-unscored<N>.json, and no limit (the scripted controller observes nothing).
+    `runs` (name globs) keeps to the complete runs they match, and no limit; RunError if they match none.
     """
     path = results / (DOSE_FILE if unscored == 1 else UNSCORED_FILE.format(unscored))
     rows = read_rows(path)
     done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
-    todo = [p for p in grid_runs(results) if p.name not in done]
+    candidates = grid_runs(results)
+    if runs is not None:
+        candidates = [p for p in candidates if any(fnmatch.fnmatchcase(p.name, g) for g in runs)]
+        if not candidates:
+            raise RunError(f"--runs {','.join(runs)}: no complete run of {results} matches")
+        limit = False
+    todo = [p for p in candidates if p.name not in done]
     if unscored != 1:
         lent = {name for names in borrowed(results).values() for name in names}
         todo = [p for p in todo if p.name not in lent and config_from_json(p).env.observation in MEMORY_FIELDS]

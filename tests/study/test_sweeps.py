@@ -512,6 +512,10 @@ def test_grid_runs_train_at_their_magnitude_in_one_program(batched_sweep, tiny_r
     before = (out / dose.DOSE_FILE).read_text()
     dose.evaluate(out, episodes=1, log=lambda _: None, unscored=2)
     assert not (out / "dose-unscored2.json").exists() and (out / dose.DOSE_FILE).read_text() == before
+    # --runs keeps to the runs it names: at another seed only they are evaluated again
+    dose.evaluate(out, episodes=1, seed=7, log=lambda _: None, runs=["IF2-m0.02-*"])
+    seeds = {r["run"]: r["seed"] for r in json.loads((out / dose.DOSE_FILE).read_text())}
+    assert {name for name, s in seeds.items() if s == 7} == {"IF2-m0.02-s0", "IF2-m0.02-s1"}
 
 
 def test_groups_never_mix_static_configs():
