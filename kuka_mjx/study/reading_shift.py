@@ -32,8 +32,6 @@ from kuka_mjx.envs.reach_config import ReachConfig
 from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.envs.wrappers import RobotBatch
 
-MAX_ROBOTS = 1024
-
 
 def shifts(kind: str, magnitude: float, robots: int = 60, seed: int = 0) -> tuple[np.ndarray, float]:
     """Each robot's |last reach's reading − the check's at the start pose| in metres, after one
@@ -72,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m kuka_mjx.study.reading_shift", description=__doc__.split("\n")[0])
     p.add_argument("kind", help=f"the error kind, one of {', '.join(pert.KINDS)}")
     p.add_argument("magnitude", type=cli.magnitude, help="its magnitude, in the kind's own unit")
-    p.add_argument("--robots", type=cli.bounded(1, MAX_ROBOTS), default=60, help="robots, one reach each (default 60)")
+    p.add_argument(
+        "--robots", type=cli.bounded(1, validate.MAX_ROBOTS), default=60, help="robots, one reach each (default 60)"
+    )
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=0, help="the blocks' draw (default 0)")
     args = p.parse_args(argv)
     if args.kind not in pert.KINDS:
