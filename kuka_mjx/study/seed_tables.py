@@ -346,9 +346,20 @@ def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="sweeps.seeds", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", type=Path, help="the tables' spec (TOML), e.g. docs/seeds.toml")
     p.add_argument("--out", type=Path, help="write the report here (default: print it)")
+    p.add_argument("--table", action="append", metavar="ID",
+                   help="print only this table (repeatable): a quick read, never written over the report")  # fmt: skip
     args = p.parse_args(argv)
+    if args.table and args.out is not None:
+        p.error("--table prints the tables it names; --out writes the whole report: give one of them")
     try:
-        text = render(load_spec(args.spec), args.spec)
+        tables = load_spec(args.spec)
+        if args.table:
+            ids = [t.id for t in tables]
+            unknown = [i for i in args.table if i not in ids]
+            if unknown:
+                raise SpecError(f"{args.spec} has no table {unknown[0]!r} (its tables: {', '.join(ids)})")
+            tables = [t for t in tables if t.id in args.table]
+        text = render(tables, args.spec)
     except SpecError as e:
         print(f"sweeps.seeds: {e}", file=sys.stderr)
         return 2

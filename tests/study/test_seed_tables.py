@@ -205,6 +205,21 @@ def test_out_writes_the_report_with_the_methods_named(files):
         assert m.caption() in text
 
 
+def test_table_prints_only_the_tables_named_and_never_writes_the_report(files, capsys):
+    tmp_path, plain, method, _ = files
+    second = _table(plain, method).replace('id = "t"', 'id = "u"').replace('title = "a table"', 'title = "another"')
+    spec = str(_spec(tmp_path, _table(plain, method) + second))
+    assert seed_tables.main([spec, "--table", "u"]) == 0
+    text = capsys.readouterr().out
+    assert "## another" in text and "## a table" not in text
+    assert seed_tables.main([spec, "--table", "v"]) == 2
+    err = capsys.readouterr().err
+    assert "has no table 'v' (its tables: t, u)" in err and err.count("\n") == 1
+    with pytest.raises(SystemExit) as e:  # a partial report must not replace the whole one
+        seed_tables.main([spec, "--table", "u", "--out", str(tmp_path / "SEEDS.md")])
+    assert e.value.code == 2 and not (tmp_path / "SEEDS.md").exists()
+
+
 def test_the_committed_spec_reads_every_row_it_names(monkeypatch):
     # docs/seeds.toml is what docs/SEEDS.md is rendered from: every row's runs are still committed.
     monkeypatch.chdir(ROOT)  # its paths are relative to the repository root, as evaluate --json wrote them
