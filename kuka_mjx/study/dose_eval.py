@@ -42,16 +42,17 @@ def evaluate(
     plays before each scored one. Another number than the default 1 evaluates only those runs (the
     others' figures would not change) trained here, not borrowed (their policies stay in their
     report), into RESULTS/dose-unscored<N>.json, and no limit (the scripted controller observes nothing).
-    `runs` (name globs) keeps to the complete runs they match, and no limit; RunError if they match none.
+    `runs` (name globs) keeps to the complete runs they match, and no limit; RunError if one matches none.
     """
     path = results / (DOSE_FILE if unscored == 1 else UNSCORED_FILE.format(unscored))
     rows = read_rows(path)
     done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
     candidates = grid_runs(results)
     if runs is not None:
+        for g in runs:  # each glob must name something, as borrow's: a typo is not a smaller evaluation
+            if not any(fnmatch.fnmatchcase(p.name, g) for p in candidates):
+                raise RunError(f"--runs {g}: no complete run of {results} matches")
         candidates = [p for p in candidates if any(fnmatch.fnmatchcase(p.name, g) for g in runs)]
-        if not candidates:
-            raise RunError(f"--runs {','.join(runs)}: no complete run of {results} matches")
         limit = False
     todo = [p for p in candidates if p.name not in done]
     if unscored != 1:

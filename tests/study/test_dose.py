@@ -414,6 +414,7 @@ def test_borrow_copies_evaluated_runs_and_rows_and_the_report_names_them(tmp_pat
         (["report", str(dest), "--unscored", "2"], "--unscored goes with evaluate"),
         (["evaluate", str(dest), "--unscored", "11"], "must be in [0, 10]"),
         (["evaluate", str(dest), "--runs", "OF30-*"], "--runs OF30-*: no complete run of"),
+        (["evaluate", str(dest), "--runs", "base-s*,OF30-*"], "--runs OF30-*: no complete run of"),
     ):
         with pytest.raises(SystemExit) as e:
             dose.main(bad)
