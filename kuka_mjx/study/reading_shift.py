@@ -68,15 +68,13 @@ def _programs() -> tuple[int, Callable, Callable, Callable]:
 
 def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m kuka_mjx.study.reading_shift", description=__doc__.split("\n")[0])
-    p.add_argument("kind", help=f"the error kind, one of {', '.join(pert.KINDS)}")
+    p.add_argument("kind", choices=pert.KINDS, help="the error kind")
     p.add_argument("magnitude", type=cli.magnitude, help="its magnitude, in the kind's own unit")
     p.add_argument(
         "--robots", type=cli.bounded(1, validate.MAX_ROBOTS), default=60, help="robots, one reach each (default 60)"
     )
     p.add_argument("--seed", type=cli.bounded(0, validate.MAX_SEED), default=0, help="the blocks' draw (default 0)")
     args = p.parse_args(argv)
-    if args.kind not in pert.KINDS:
-        p.error(f"unknown kind {args.kind!r}; one of {', '.join(pert.KINDS)}")
     try:
         d, reached = shifts(args.kind, args.magnitude, args.robots, args.seed)
     except ValueError as e:  # a magnitude out of the kind's bounds, a kind the scripted controller cannot drive

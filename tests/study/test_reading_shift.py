@@ -21,7 +21,8 @@ def test_the_reading_moves_with_pose_under_ef_and_not_under_bf():
 def test_bad_input_is_one_line_and_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         reading_shift.main(["XX", "0.1"])
-    assert e.value.code == 2 and "unknown kind 'XX'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "invalid choice: 'XX'" in err and err.count("\n") == 1
     assert reading_shift.main(["BF", "5"]) == 2  # beyond the base offset's bound: the scenario refuses
     err = capsys.readouterr().err
     assert err.startswith("kuka_mjx.study.reading_shift: ") and err.count("\n") == 1
