@@ -51,10 +51,7 @@ from kuka_mjx.study.controls import CONTROLS
 from kuka_mjx.study.dose_breaking import BREAK_DROP, Breaking, breaking, crossing
 from kuka_mjx.study.dose_eval import MAX_UNSCORED, evaluate
 from kuka_mjx.study.dose_grid import (
-    BORROWED_FILE,
-    DOSE_FILE,
     GROUPS,
-    REPORT_FILE,
     Cell,
     GridRun,
     archive,
@@ -67,6 +64,7 @@ from kuka_mjx.study.dose_grid import (
     limits,
     parse_run,
 )
+from kuka_mjx.study.files import BORROWED_FILE, DOSE_FILE, DOSE_REPORT
 
 __all__ = [  # the grid's and the evaluation's names, used through this module by the tests
     "BREAK_DROP", "DOSE_FILE", "GROUPS", "Breaking", "Cell", "GridRun", "archive", "breaking", "cells", "clean_alone",
@@ -374,7 +372,7 @@ def _main(argv: list[str] | None) -> int:
             dest = args.results[1]
             print(f"archived {archive(results, dest)} run(s) and the evaluations to {dest}")
         else:
-            path = results / REPORT_FILE
+            path = results / DOSE_REPORT
             write_atomic(path, render(results, args.reps) + "\n")
             print(f"wrote {path}")
     except RunError as e:

@@ -29,7 +29,8 @@ from kuka_mjx.runs.config import RunError
 from kuka_mjx.study import stats
 from kuka_mjx.study.dose_breaking import BREAK_DROP, breaking
 from kuka_mjx.study.dose_compare import decided, paired
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, Cell, cell_name, cells, parse_run, read_rows
+from kuka_mjx.study.dose_grid import GROUPS, Cell, cell_name, cells, parse_run, read_rows
+from kuka_mjx.study.files import DOSE_FILE
 from kuka_mjx.study.stats import p_text
 
 

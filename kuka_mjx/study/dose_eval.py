@@ -21,7 +21,8 @@ from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
-from kuka_mjx.study.dose_grid import DOSE_FILE, GROUPS, UNSCORED_FILE, borrowed, grid_runs, parse_run, read_rows
+from kuka_mjx.study.dose_grid import GROUPS, borrowed, grid_runs, parse_run, read_rows
+from kuka_mjx.study.files import DOSE_FILE, UNSCORED_FILE
 
 MAX_UNSCORED = 10  # --unscored's bound: far past the third reach, where the success settled in a diagnostic chain
 

@@ -19,16 +19,11 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.runs.config import RunError, config_from_json, is_complete
 from kuka_mjx.runs.rundir import replace_atomic, write_atomic
 from kuka_mjx.study.controls import CLEAN_ALONE
+from kuka_mjx.study.files import BORROWED_FILE, DOSE_FILE, DOSE_REPORT, UNSCORED_FILE
 from kuka_mjx.study.plan import RUN_DIR
 
-DOSE_FILE = "dose.json"
-# `sweeps.dose evaluate --unscored N` (N != 1): the runs whose observation remembers the last episode,
-# each scored reach after N unscored ones, in a file of their own (dose.json keeps the default, 1).
-UNSCORED_FILE = "dose-unscored{}.json"
-REPORT_FILE = "DOSE.md"  # `sweeps.dose report` writes it beside dose.json
 ARCHIVE_RUNS = "runs"  # an archive keeps its runs in this folder, not beside dose.json
 ARCHIVED_RUN_FILES = ("config.json", "metrics.csv", "final.json")  # no checkpoint: a run's ~2 MB
-BORROWED_FILE = "borrowed.json"  # `sweeps.dose borrow`: which runs and rows came from which report
 GROUPS = ("clean", "perturbed")
 _KIND_COUNT = re.compile(r"^(?P<kind>[A-Z]{2})(?P<count>[0-9]+)$")
 _CLEAN_TEAM = re.compile(r"^base(?P<robots>[0-9]+)$")  # study.controls' clean-alone: `base15-clean-alone-s0`
@@ -109,7 +104,7 @@ def archive(results: Path, dest: Path) -> int:
     runs = grid_runs(results)
     copies = [(run / name, dest / ARCHIVE_RUNS / run.name / name) for run in runs for name in ARCHIVED_RUN_FILES]
     copies += [
-        (path, dest / path.name) for path in (results / DOSE_FILE, results / REPORT_FILE, results / BORROWED_FILE)
+        (path, dest / path.name) for path in (results / DOSE_FILE, results / DOSE_REPORT, results / BORROWED_FILE)
     ]
     copies += [(path, dest / path.name) for path in sorted(results.glob(UNSCORED_FILE.format("*")))]
     copies += [(path, dest / path.name) for path in sorted(results.glob("dose_*.png"))]

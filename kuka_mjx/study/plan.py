@@ -21,19 +21,13 @@ from kuka_mjx import runs as run_io
 from kuka_mjx import validate
 from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.study.controls import CONTROLS, ControlError, control_config, control_run_name
+from kuka_mjx.study.files import REPORT_FILES
 from kuka_mjx.study.results import scenario_key
 
 # `<scenario>[-m<magnitude>]-s<seed>`: '+' joins terms (IF5+EF5); -m names a grid run's magnitude
 RUN_DIR = re.compile(
     r"^(?P<scenario>[A-Za-z0-9+-]+?)(?:-m(?P<magnitude>[0-9]+(?:\.[0-9]+)?))?"
     rf"(?:-(?P<control>{'|'.join(sorted(CONTROLS, key=len, reverse=True))}))?-s(?P<seed>[0-9]+)$"
-)
-# What sweeps.report and sweeps.dose write next to the runs, and the re-evaluations they read (README's
-# workflow: kuka_mjx.evaluate --json DIR/evaluations.json, and --initial into DIR/initial.json; `sweeps.dose
-# borrow` keeps borrowed.json beside dose.json, `evaluate --unscored N` dose-unscored<N>.json); anything else
-# makes a directory "not a sweep".
-REPORT_FILES = re.compile(
-    r"^(REPORT\.md|DOSE\.md|.*\.png|evaluations\.json|initial\.json|dose\.json|dose-unscored[0-9]+\.json|borrowed\.json)$"
 )
 BACKENDS = ("local", "processes", "ray")
 # 10,000 seeds per sweep: 3,000x the paper's 3; each is a run directory planned up front.

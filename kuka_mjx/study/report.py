@@ -51,6 +51,7 @@ from kuka_mjx.study.claims import (  # the verdict rule's constants and words li
     UNDECIDED,
 )  # fmt: skip
 from kuka_mjx.study.figures import write_figures
+from kuka_mjx.study.files import SWEEP_REPORT
 from kuka_mjx.study.results import (  # re-exported: callers read a sweep's results through the report
     EVALUATIONS,
     INITIAL,
@@ -203,7 +204,7 @@ def write_report(
     results: Path, reps: int = stats.REPS, figures: bool = True, entries: Sequence[claims.Claim] | None = None
 ) -> Path:
     text = render(results, reps, figures, entries)
-    path = results / "REPORT.md"
+    path = results / SWEEP_REPORT
     write_atomic(path, text + "\n")
     return path
 

@@ -20,6 +20,7 @@ from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
 from kuka_mjx.study import stats
 from kuka_mjx.study.controls import control_of
+from kuka_mjx.study.files import EVALUATIONS, INITIAL
 
 GROUPS = ("all", "clean", "perturbed")
 
@@ -55,10 +56,6 @@ class RunData:
 
 class ReportError(Exception):
     """A results directory whose files cannot be read as asked."""
-
-
-EVALUATIONS = "evaluations.json"  # kuka_mjx.evaluate --json output, optional
-INITIAL = "initial.json"  # kuka_mjx.evaluate --initial --json output, optional (claim C11)
 
 
 def _magnitudes(run_dir: Path, config: TrainConfig) -> str:
