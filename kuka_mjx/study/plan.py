@@ -122,10 +122,12 @@ def plan(
     seeds: Sequence[int],
     out: Path,
     controls: Sequence[str] = (),
+    controls_only: bool = False,
 ) -> list[Run]:
     """Every (scenario, seed) run of the sweep, scenario-major; a scenario may be (name, magnitude).
     Each of `controls` adds its run of every run it applies to (study.controls), after all the
-    shared runs: alone skips runs with no clean or no perturbed robot."""
+    shared runs: alone skips runs with no clean or no perturbed robot. `controls_only` keeps the
+    control runs alone (their shared runs' reference trained elsewhere, e.g. at another budget)."""
     runs = []
     for s in scenarios:
         name, magnitude = (s, base.magnitude) if isinstance(s, str) else s
@@ -144,7 +146,7 @@ def plan(
             if path not in planned:  # clean-alone: one run serves every cell of a count
                 planned.add(path)
                 runs.append(Run(config, path))
-    return runs
+    return runs[len(shared) :] if controls_only else runs
 
 
 def parse_controls(spec: str | None) -> list[str]:

@@ -259,6 +259,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         + "; ".join(f"{k} ({v})" for k, v in CONTROLS.items())
         + "; runs are named <scenario>[-m<magnitude>]-<control>-s<seed>, clean-alone base<robots>-clean-alone-s<seed>",
     )
+    p.add_argument(
+        "--controls-only",
+        action="store_true",
+        help="train the --controls' runs and not the runs they control (a reference trained elsewhere, "
+        "e.g. a control at another budget than its shared run's)",
+    )
     p.add_argument("--seeds", default="0-2", help="'0-2' or '0,3,5' (default 0-2)")
     p.add_argument("--out", type=Path, required=True, help="results directory (created, or reused to resume)")
     options.add_run_options(p)
@@ -294,6 +300,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error("--address needs --backend ray")
     if args.workers is not None and args.backend != "processes":
         p.error("--workers needs --backend processes")
+    if args.controls_only and not args.controls:
+        p.error("--controls-only needs --controls")
     return args
 
 
@@ -320,7 +328,9 @@ def _main(argv: list[str] | None) -> int:
         seeds = parse_seeds(args.seeds)
         check_out_dir(args.out)
         run_io.check_writable_dir(args.out, "--out")
-        runs = plan(base, scenarios, seeds, args.out, parse_controls(args.controls))
+        runs = plan(base, scenarios, seeds, args.out, parse_controls(args.controls), args.controls_only)
+        if args.controls_only and not runs:
+            raise SweepError(f"--controls-only: --controls {args.controls} applies to none of the planned runs")
         for r in runs:
             r.config.check()
         split_complete(runs)  # a mismatching complete run fails here, before any training

@@ -275,6 +275,8 @@ def test_complete_run_with_another_config_is_an_error(tiny_sweep):
         (["--workers", "2"], "--workers needs --backend processes"),
         (["--backend", "processes", "--workers", "0"], "--workers"),
         (["--backend", "dask"], "invalid choice"),
+        (["--controls-only"], "--controls-only needs --controls"),
+        (["--controls", "oversampled", "--controls-only"], "applies to none of the planned runs"),  # base: no minority
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message, tmp_path):
@@ -357,6 +359,10 @@ def test_grid_spec_builds_geometric_magnitudes_for_each_count():
     assert sweep.RUN_DIR.match("OF25-multi-s0")["scenario"] == "OF25-multi"
 
 
+def _control_of(name: str) -> str | None:
+    return sweep.RUN_DIR.match(name)["control"]
+
+
 def test_controls_plan_their_own_runs_beside_the_shared_ones():
     """alone: the perturbed robots as a team, the same steps per robot (or in all, alone-total);
     independent: the same run with one policy per robot. Each under its own name, batched apart."""
@@ -378,6 +384,11 @@ def test_controls_plan_their_own_runs_beside_the_shared_ones():
     )  # one static config per program
     with pytest.raises(sweep.SweepError, match="--controls"):
         sweep.parse_controls("alone,together")
+    # --controls-only: the same control runs, none of the runs they control (their reference is elsewhere)
+    only = sweep.plan(base, ["base", ("OF5", 0.005), ("OF30", 0.005)], [0, 1], Path("o"),
+                      sweep.parse_controls("alone,alone-total,independent"), controls_only=True)  # fmt: skip
+    assert [r.name for r in only] == [r.name for r in runs if _control_of(r.name)] and only
+    assert all(r.config == by[r.name] for r in only)
 
 
 def test_clean_alone_is_one_run_per_seed_and_count_whatever_the_kind_or_magnitude():
