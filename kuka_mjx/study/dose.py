@@ -126,7 +126,7 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     """The text of RESULTS/DOSE.md; the phase maps are written beside it unless `figures` is False."""
     base, every = cells(results)
     found = [c for c in every if c.control is None]  # the shared policy's: the maps and breaking magnitudes
-    if not found:
+    if not every:
         raise RunError(f"{results / DOSE_FILE} holds no grid run (run `python -m sweeps.dose evaluate` first)")
     rows = _rows(found)
     limit = limits(results)
@@ -134,13 +134,17 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     est = stats.estimates_apart(
         {(c.kind, c.count, c.magnitude, c.control, g): c.success[g] for c in every for g in GROUPS}, reps
     )
-    base_est = stats.estimates({"base": np.array([base[k] for k in sorted(base)])}, reps)["base"]["mean"]
+    base_text = (  # none in a sweep of controls alone (sweeps.run --controls-only)
+        f"{stats.estimates({'base': np.array([base[k] for k in sorted(base)])}, reps)['base']['mean'].text('.3f')}"
+        if base
+        else "none here"
+    )
     configs = {r.name: config_from_json(r) for r in grid_runs(results)}  # read once for the header's notes
     out = [
         f"# Dose-response: {results.name}",
         "",
         f"Each policy re-evaluated on clean robots and on robots all under its error ({DOSE_FILE}). "
-        f"Base (clean, {base_est.n} seeds): {base_est.text('.3f')}. Cells: mean success over seeds "
+        f"Base (clean, {len(base)} seeds): {base_text}. Cells: mean success over seeds "
         f"[{stats.MEAN.caption()}; each cell bootstrapped on its own] (seeds). "
         "Breaking magnitude: where the group's mean success, interpolated "
         f"in log magnitude, first falls {BREAK_DROP} below base's, seed-paired; interval: {stats.CROSSING.caption()}. "

@@ -176,6 +176,19 @@ def test_a_grid_without_base_runs_reports_no_breaking_magnitude(tmp_path):
     assert row.endswith("| — |") and "## Controls" in text
 
 
+def test_a_directory_of_controls_alone_reports_their_table(tmp_path):
+    """sweeps.run --controls-only: control runs without the runs they control (nor base). The report
+    tables them (no phase map, no test against a shared run that is not there); an empty one still fails."""
+    _write(tmp_path, {f"OF5-m{MAGS[0]:g}-oversampled-s{k}": (0.99, 0.6) for k in range(3)})
+    text = dose.render(tmp_path, reps=200, figures=False)
+    assert "Base (clean, 0 seeds): none here" in text and "## OF" not in text
+    row = next(x for x in text.splitlines() if x.startswith(f"| OF5 at {MAGS[0]:g} m | perturbed |"))
+    assert [c.strip() for c in row.split("|")[1:-1]][2:4] == ["", "0.60 [0.60, 0.60] (3)"]
+    (tmp_path / dose.DOSE_FILE).write_text("[]")
+    with pytest.raises(run_io.RunError, match="holds no grid run"):
+        dose.render(tmp_path, reps=200, figures=False)
+
+
 def _cell(count, control, perturbed, clean=None):
     seeds = tuple(range(len(perturbed)))
     clean = [math.nan] * len(perturbed) if clean is None else clean
