@@ -5,7 +5,6 @@ whose observation remembers the last episode are scored on another reach (RESULT
 
 from __future__ import annotations
 
-import fnmatch
 import json
 import math
 from collections.abc import Callable
@@ -21,7 +20,7 @@ from kuka_mjx.envs.scripted import limit_controller
 from kuka_mjx.runs.config import RunError, config_from_json
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
-from kuka_mjx.study.dose_grid import GROUPS, borrowed, grid_runs, parse_run, read_rows
+from kuka_mjx.study.dose_grid import GROUPS, borrowed, grid_runs, parse_run, pick, read_rows
 from kuka_mjx.study.files import DOSE_FILE, UNSCORED_FILE
 
 MAX_UNSCORED = 10  # --unscored's bound: far past the third reach, where the success settled in a diagnostic chain
@@ -50,10 +49,11 @@ def evaluate(
     done = {r["run"] for r in rows if r["episodes_per_robot"] == episodes and r["seed"] == seed}
     candidates = grid_runs(results)
     if runs is not None:
-        for g in runs:  # each glob must name something, as borrow's: a typo is not a smaller evaluation
-            if not any(fnmatch.fnmatchcase(p.name, g) for p in candidates):
-                raise RunError(f"--runs {g}: no complete run of {results} matches")
-        candidates = [p for p in candidates if any(fnmatch.fnmatchcase(p.name, g) for g in runs)]
+        named, unmatched = pick((p.name for p in candidates), runs)
+        if unmatched:  # each glob must name something, as borrow's: a typo is not a smaller evaluation
+            raise RunError(f"--runs {unmatched[0]}: no complete run of {results} matches")
+        keep = set(named)
+        candidates = [p for p in candidates if p.name in keep]
         limit = False
     todo = [p for p in candidates if p.name not in done]
     if unscored != 1:

@@ -11,6 +11,7 @@ import json
 import math
 import re
 import shutil
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +116,20 @@ def archive(results: Path, dest: Path) -> int:
     return len(runs)
 
 
+def pick(names: Iterable[str], patterns: Sequence[str]) -> tuple[list[str], list[str]]:
+    """The names that match a glob of `patterns`, once each (by pattern, then by name), and the
+    patterns that match none: `borrow` and `evaluate --runs` refuse a glob that names nothing."""
+    names = sorted(names)
+    picked: dict[str, None] = {}
+    unmatched = []
+    for pattern in patterns:
+        hit = [n for n in names if fnmatch.fnmatchcase(n, pattern)]
+        picked |= dict.fromkeys(hit)
+        if not hit:
+            unmatched.append(pattern)
+    return list(picked), unmatched
+
+
 def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
     """Copy `source`'s evaluated runs whose names match a glob of `patterns` into `dest` (a results
     directory, made if absent), with their dose.json rows; a scripted limit's row (`limit-EF-m0.1`)
@@ -128,12 +143,9 @@ def borrow(source: Path, dest: Path, patterns: list[str]) -> list[str]:
         raise RunError(f"{dest} is the source itself; borrow into another directory")
     rows = {r["run"]: r for r in read_rows(source / DOSE_FILE)}
     runs = {p.name: p for p in grid_runs(source)}
-    picked = {}
-    for pattern in patterns:
-        hit = sorted(n for n in rows if fnmatch.fnmatchcase(n, pattern))
-        if not hit:
-            raise RunError(f"no evaluated run or row of {source / DOSE_FILE} matches {pattern!r}")
-        picked |= dict.fromkeys(hit)
+    picked, unmatched = pick(rows, patterns)
+    if unmatched:
+        raise RunError(f"no evaluated run or row of {source / DOSE_FILE} matches {unmatched[0]!r}")
     missing = [n for n in picked if n not in runs and not _LIMIT_ROW.match(n)]
     if missing:
         raise RunError(f"{source} has a row but no complete run directory for {missing[0]} ({len(missing)} in all)")
