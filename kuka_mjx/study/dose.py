@@ -134,11 +134,10 @@ def render(results: Path, reps: int = stats.REPS, figures: bool = True) -> str:
     est = stats.estimates_apart(
         {(c.kind, c.count, c.magnitude, c.control, g): c.success[g] for c in every for g in GROUPS}, reps
     )
-    base_text = (  # none in a sweep of controls alone (sweeps.run --controls-only)
-        f"{stats.estimates({'base': np.array([base[k] for k in sorted(base)])}, reps)['base']['mean'].text('.3f')}"
-        if base
-        else "none here"
-    )
+    base_text = "none here"  # a sweep of controls alone (sweeps.run --controls-only)
+    if base:
+        base_est = stats.estimates({"base": np.array([base[k] for k in sorted(base)])}, reps)["base"]["mean"]
+        base_text = base_est.text(".3f")
     configs = {r.name: config_from_json(r) for r in grid_runs(results)}  # read once for the header's notes
     out = [
         f"# Dose-response: {results.name}",

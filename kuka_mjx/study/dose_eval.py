@@ -108,9 +108,9 @@ def _evaluate_limits(
     robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`."""
     # the grid's own runs: a control's robots are not the fleet's (oversampled's 55 of OF5 at 30), and
     # under per-robot offsets which robots play changes which offsets the limit meets
-    grid = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
-    grid = [(p, g) for p, g in grid if g.control is None]
-    if not grid and any(parse_run(p.name).control is not None for p in grid_runs(results)):
+    perturbed = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
+    grid = [(p, g) for p, g in perturbed if g.control is None]
+    if perturbed and not grid:
         log("dose: no scripted limit (it plays a grid run's robots, and these are controls alone)")
     todo = {}
     for run, g in grid:
