@@ -17,7 +17,7 @@ from kuka_mjx import perturbations as pert
 from kuka_mjx.envs.episodes import run_episodes
 from kuka_mjx.envs.reach_config import MEMORY_FIELDS
 from kuka_mjx.envs.scripted import limit_controller
-from kuka_mjx.runs.config import RunError, config_from_json
+from kuka_mjx.runs.config import RunError, TrainConfig, config_from_json
 from kuka_mjx.runs.evaluate import evaluate_matrix
 from kuka_mjx.runs.rundir import write_atomic
 from kuka_mjx.study.dose_grid import GROUPS, borrowed, grid_runs, parse_run, pick, read_rows
@@ -55,18 +55,17 @@ def evaluate(
         keep = set(named)
         candidates = [p for p in candidates if p.name in keep]
         limit = False
-    todo = [p for p in candidates if p.name not in done]
+    configs = {p: config_from_json(p) for p in candidates if p.name not in done}
     if unscored != 1:
         lent = {name for names in borrowed(results).values() for name in names}
-        todo = [p for p in todo if p.name not in lent and config_from_json(p).env.observation in MEMORY_FIELDS]
+        configs = {p: c for p, c in configs.items() if p.name not in lent and c.env.observation in MEMORY_FIELDS}
         limit = False
-    log(f"dose: {len(done)} run(s) evaluated already, {len(todo)} to evaluate ({episodes} episodes per robot)")
-    for i, run in enumerate(todo, 1):
+    log(f"dose: {len(done)} run(s) evaluated already, {len(configs)} to evaluate ({episodes} episodes per robot)")
+    for i, (run, config) in enumerate(configs.items(), 1):
         g = parse_run(run.name)
         assert g is not None  # grid_runs keeps only these
-        config = config_from_json(run)
         if g.control is not None:  # each robot's policy under its own error, as trained
-            row = _evaluate_control(run, episodes, seed, unscored)
+            row = _evaluate_control(run, config, episodes, seed, unscored)
         else:
             columns: list[tuple[str, float | None]] = [("base", None)]
             if g.kind is not None:  # every robot under the run's error: the perturbed group's condition
@@ -79,18 +78,18 @@ def evaluate(
             row["unscored"] = unscored  # what the scored reach followed
         rows = [r for r in rows if r["run"] != run.name] + [row]
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
-        log(f"[{i}/{len(todo)}] {run.name}: " + "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row))
+        scores = "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row)
+        log(f"[{i}/{len(configs)}] {run.name}: {scores}")
     if limit:
         rows = _evaluate_limits(results, rows, episodes, seed, log)
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
     return path
 
 
-def _evaluate_control(run: Path, episodes: int, seed: int, unscored: int) -> dict:
+def _evaluate_control(run: Path, config: TrainConfig, episodes: int, seed: int, unscored: int) -> dict:
     """A control run on its own robots and errors: a policy per robot (independent) or a team that
     is all perturbed (alone) cannot be moved onto other robots. Episodes per robot are raised so
     its smallest group gets as many episodes as a shared run's (`episodes` x 30)."""
-    config = config_from_json(run)
     sizes = [n for n in config.make_scenario().group_sizes.values() if n > 0]
     per_robot = math.ceil(episodes * pert.DEFAULT_ROBOTS / min(sizes))
     (matrix,) = evaluate_matrix([run], per_robot, seed, [None], unscored=unscored)

@@ -96,7 +96,8 @@ def archive(results: Path, dest: Path) -> int:
     if not mine:
         raise RunError(f"{results / DOSE_FILE} holds no evaluation (run `python -m sweeps.dose evaluate` first)")
     for name in [DOSE_FILE] + [p.name for p in sorted(dest.glob(UNSCORED_FILE.format("*")))]:
-        lost = sorted({r["run"] for r in read_rows(dest / name)} - {r["run"] for r in read_rows(results / name)})
+        theirs = mine if name == DOSE_FILE else read_rows(results / name)
+        lost = sorted({r["run"] for r in read_rows(dest / name)} - {r["run"] for r in theirs})
         if lost:
             raise RunError(
                 f"{dest / name} holds {len(lost)} evaluation(s) that {results / name} lacks ({lost[0]}, ...);"
@@ -222,9 +223,8 @@ def cells(results: Path) -> tuple[dict[int, float], list[Cell]]:
         key = (g.kind, g.count, g.magnitude, g.control)
         by_cell.setdefault(key, {})[g.seed] = {"clean": clean, "perturbed": float(r["perturbed"]["success"])}
     out = []
-    for (kind, count, magnitude, control), by_seed in sorted(
-        by_cell.items(), key=lambda kv: (*kv[0][:3], kv[0][3] or "")
-    ):  # noqa: E501
+    in_order = sorted(by_cell.items(), key=lambda kv: (*kv[0][:3], kv[0][3] or ""))  # no control first
+    for (kind, count, magnitude, control), by_seed in in_order:
         seeds = tuple(sorted(by_seed))
         success = {g: np.array([by_seed[k][g] for k in seeds]) for g in GROUPS}
         out.append(Cell(kind, count, magnitude, seeds, success, control))
