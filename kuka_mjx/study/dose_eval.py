@@ -80,8 +80,8 @@ def evaluate(
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
         scores = "  ".join(f"{g} {row[g]['success']:.3f}" for g in GROUPS if g in row)
         log(f"[{i}/{len(configs)}] {run.name}: {scores}")
-    if limit:
-        rows = _evaluate_limits(results, rows, episodes, seed, log)
+    if limit:  # every grid run here (`runs` turns the limit off), and the configs read above
+        rows = _evaluate_limits(candidates, configs, rows, episodes, seed, log)
         write_atomic(path, json.dumps(rows, indent=1) + "\n")
     return path
 
@@ -101,13 +101,19 @@ def _evaluate_control(run: Path, config: TrainConfig, episodes: int, seed: int, 
 
 
 def _evaluate_limits(
-    results: Path, rows: list[dict], episodes: int, seed: int, log: Callable[[str], None]
+    runs: list[Path],
+    configs: dict[Path, TrainConfig],
+    rows: list[dict],
+    episodes: int,
+    seed: int,
+    log: Callable[[str], None],
 ) -> list[dict]:
-    """The scripted physical limit (envs/scripted.py) at every (kind, magnitude) of the grid: every
-    robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`."""
+    """The scripted physical limit (envs/scripted.py) at every (kind, magnitude) of the grid `runs`:
+    every robot under the error, `episodes` each, as a row `limit-<kind>-m<magnitude>`. `configs` holds
+    the runs' configs read already; another is read from its run."""
     # the grid's own runs: a control's robots are not the fleet's (oversampled's 55 of OF5 at 30), and
     # under per-robot offsets which robots play changes which offsets the limit meets
-    perturbed = [(p, g) for p in grid_runs(results) if (g := parse_run(p.name)) is not None and g.kind is not None]
+    perturbed = [(p, g) for p in runs if (g := parse_run(p.name)) is not None and g.kind is not None]
     grid = [(p, g) for p, g in perturbed if g.control is None]
     if perturbed and not grid:
         log("dose: no scripted limit (it plays a grid run's robots, and these are controls alone)")
@@ -118,7 +124,8 @@ def _evaluate_limits(
             todo.setdefault(name, (run, g.kind, g.magnitude))
     if not todo:
         return rows
-    config = config_from_json(next(iter(todo.values()))[0])
+    first = next(iter(todo.values()))[0]
+    config = configs[first] if first in configs else config_from_json(first)
     env = envs.make(config.task, config.env)
     limit = jax.jit(lambda rng, perts: run_episodes(env, perts, rng, episodes, limit_controller(env)))
     for name, (_, kind, magnitude) in todo.items():

@@ -44,5 +44,5 @@ def test_dose_records_the_limit_per_kind_and_magnitude(tmp_path):
     config = TrainConfig(scenario=f"OF{ROBOTS}", robots=ROBOTS)
     (run / "config.json").write_text(json.dumps(run_io.config_to_json(config)))
     (run / "final.json").write_text("{}")
-    rows = dose_eval._evaluate_limits(tmp_path, [], episodes=1, seed=0, log=lambda _: None)
+    rows = dose_eval._evaluate_limits([run], {}, [], episodes=1, seed=0, log=lambda _: None)
     assert [r["run"] for r in rows] == ["limit-OF-m0.005"] and rows[0]["perturbed"]["success"] == 1.0

@@ -12,7 +12,7 @@ import pytest
 
 from kuka_mjx import runs as run_io
 from kuka_mjx.runs.config import TrainConfig
-from kuka_mjx.study import dose, dose_breaking, dose_compare, dose_eval, plan, stats
+from kuka_mjx.study import dose, dose_breaking, dose_compare, dose_eval, dose_grid, plan, stats
 
 MAGS = (0.001, 0.002, 0.004, 0.008)
 
@@ -194,7 +194,7 @@ def test_the_scripted_limit_plays_the_grids_own_robots_never_a_controls(tmp_path
     gets no limit row rather than one over other robots (and other per-robot offsets) than its grid's."""
     _write(tmp_path, {f"EF5-m0.1-oversampled-calibration-s{k}": (0.99, 0.5) for k in range(2)}, robots=55)
     said = []
-    assert dose_eval._evaluate_limits(tmp_path, [], 20, 1000, said.append) == []
+    assert dose_eval._evaluate_limits(dose_grid.grid_runs(tmp_path), {}, [], 20, 1000, said.append) == []
     assert said == ["dose: no scripted limit (it plays a grid run's robots, and these are controls alone)"]
 
 
