@@ -19,6 +19,7 @@ import shutil
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -102,7 +103,10 @@ def _held_stderr() -> Iterator[None]:
                 waited += 0.05
                 quiet_for = quiet_for + 0.05 if size() == before else 0.0
             if not ok:
-                gc.collect()  # orbax's failed futures log "exception was never retrieved" when collected
+                with warnings.catch_warnings():
+                    # the failed write's unstarted coroutines warn when collected: the exception reports it
+                    warnings.filterwarnings("ignore", "coroutine .* was never awaited", RuntimeWarning)
+                    gc.collect()  # orbax's failed futures log "exception was never retrieved" when collected
             os.dup2(saved, 2)
             os.close(saved)
             if ok:
