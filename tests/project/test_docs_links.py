@@ -4,6 +4,7 @@ archive or a seeds table which was never committed is caught here, not by a read
 
 from __future__ import annotations
 
+import functools
 import re
 from pathlib import Path
 
@@ -17,6 +18,7 @@ def _slug(heading: str) -> str:
     return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
 
 
+@functools.cache  # many links point into the same few pages (SEEDS.md): each is read and parsed once
 def _anchors(page: Path) -> set[str]:
     text = page.read_text()
     return set(re.findall(r'<a id="([^"]+)"', text)) | {_slug(h) for h in re.findall(r"^#+ (.*)$", text, re.M)}
