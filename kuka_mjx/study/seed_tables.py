@@ -26,16 +26,21 @@ hand from a command line:
     paired = true                       # seed k starts from the same networks in a and b
     margin = 0.05                       # optional: a − b against −0.05 (a within 0.05 of b, or above), not 0
     family = "within"                   # optional: its own family for BH and Holm (default: the table's)
+    c = "plain-47"                      # optional, with d (paired only): the contrast (a − b) − (c − d)
+    d = "method-47"
 
 A paired difference bootstraps the per-seed differences over the seeds both rows have (stats.PAIRED);
 an unpaired one resamples each row's seeds apart (stats.DIFF). Means use stats.MEAN, each row
 bootstrapped on its own, so the same runs read the same in every table. A table's
 differences are its family for BH and Holm, or each `family` they name is. A difference with a
 margin tests the dose report's "within 0.05" (study.dose_compare): shown where its interval lies
-above −margin. Paths in the spec are relative to the working directory, as `evaluate --json`
-wrote them. A `sweeps.dose evaluate` file (dose.json: its records name runs, and hold a scripted
-limit's rows too) serves as well with `runs`: a run is then the directory of that name beside the
-file, or in its `runs/` (an archive's layout).
+above −margin. A contrast (with c and d) asks whether one paired difference is another, e.g. an
+error's cost at two magnitudes: per seed (a − b) − (c − d), bootstrapped as PAIRED over the seeds
+all four rows have (seed k must start from the same networks in all four). Paths in the spec are
+relative to the working directory, as `evaluate --json` wrote them. A `sweeps.dose evaluate` file
+(dose.json: its records name runs, and hold a scripted limit's rows too) serves as well with
+`runs`: a run is then the directory of that name beside the file, or in its `runs/` (an archive's
+layout).
 """
 
 from __future__ import annotations
@@ -82,6 +87,8 @@ class Difference:
     paired: bool
     margin: float | None = None  # the test's null is −margin (a within margin of b, or above) instead of 0
     family: str = ""  # the differences of a table sharing a family are adjusted together (BH, Holm)
+    c: str | None = None  # with d: the contrast (a − b) − (c − d), paired over the seeds all four share
+    d: str | None = None
 
     @property
     def null(self) -> float:
@@ -129,20 +136,25 @@ def _row(entry: dict, where: str) -> Row:
 
 
 def _difference(entry: dict, where: str, names: set[str]) -> Difference:
-    _keys(entry, where, {"a", "b", "group", "paired"}, {"margin", "family"})
+    _keys(entry, where, {"a", "b", "group", "paired"}, {"margin", "family", "c", "d"})
     a, b, group = (_text(entry, k, where) for k in ("a", "b", "group"))
-    for name in (a, b):
+    if ("c" in entry) != ("d" in entry):
+        raise SpecError(f"{where}: a contrast names both c and d: (a − b) − (c − d)")
+    c, d = (_text(entry, k, where) if k in entry else None for k in ("c", "d"))
+    for name in (a, b, *(n for n in (c, d) if n is not None)):
         if name not in names:
             raise SpecError(f"{where}: {name!r} is not a row of this table ({', '.join(sorted(names))})")
     if group not in GROUPS:
         raise SpecError(f"{where}: group {group!r} is not one of {', '.join(GROUPS)}")
     if not isinstance(entry["paired"], bool):
         raise SpecError(f"{where}: paired must be true or false")
+    if c is not None and not entry["paired"]:
+        raise SpecError(f"{where}: a contrast (c, d) is paired: seed k starts from the same networks in all four rows")
     margin = entry.get("margin")
     if margin is not None and (isinstance(margin, bool) or not isinstance(margin, int | float) or not 0 < margin < 1):
         raise SpecError(f"{where}: margin must be a number between 0 and 1, e.g. 0.05")
     family = _text(entry, "family", where) if "family" in entry else ""
-    return Difference(a, b, group, entry["paired"], None if margin is None else float(margin), family)
+    return Difference(a, b, group, entry["paired"], None if margin is None else float(margin), family, c, d)
 
 
 def load_spec(path: Path) -> list[Table]:
@@ -236,20 +248,24 @@ def _run_dir(evaluations: Path, run: str) -> Path:
     return Path(run)
 
 
-def difference(d: Difference, data: dict[str, Seeds]) -> stats.Difference:
-    """a − b in d.group: PAIRED over the seeds both rows have, or DIFF over each row's seeds; its p
-    is of d.null."""
-    a, b = data[d.a], data[d.b]
-    for name, s in ((d.a, a), (d.b, b)):
-        if d.group not in s.success:
-            raise SpecError(f"difference {d.a} − {d.b}: row {name} has no {d.group} group")
-    if not d.paired:
-        return stats.compare([a.success[d.group]], [b.success[d.group]], null=d.null)
-    common = sorted(set(a.seeds) & set(b.seeds))
+def difference(diff: Difference, data: dict[str, Seeds]) -> stats.Difference:
+    """a − b in diff.group: PAIRED over the seeds both rows have, or DIFF over each row's seeds; a
+    contrast (a − b) − (c − d) PAIRED over the seeds all four have. Its p is of diff.null."""
+    names = [n for n in (diff.a, diff.b, diff.c, diff.d) if n is not None]
+    what = " − ".join(names[:2]) + (f" − ({diff.c} − {diff.d})" if diff.c is not None else "")
+    for name in names:
+        if diff.group not in data[name].success:
+            raise SpecError(f"difference {what}: row {name} has no {diff.group} group")
+    a, b = data[diff.a], data[diff.b]
+    if not diff.paired:
+        return stats.compare([a.success[diff.group]], [b.success[diff.group]], null=diff.null)
+    common = sorted(set.intersection(*(set(data[n].seeds) for n in names)))
     if not common:
-        raise SpecError(f"difference {d.a} − {d.b} is paired but the rows share no seed")
-    pick = lambda s: s.success[d.group][[s.seeds.index(k) for k in common]]  # noqa: E731
-    return stats.compare_paired([pick(a)], [pick(b)], null=d.null)
+        raise SpecError(f"difference {what} is paired but the rows share no seed")
+    pick = lambda n: data[n].success[diff.group][[data[n].seeds.index(k) for k in common]]  # noqa: E731
+    if diff.c is None:
+        return stats.compare_paired([pick(diff.a)], [pick(diff.b)], null=diff.null)
+    return stats.compare_paired([pick(diff.a) - pick(diff.b)], [pick(diff.c) - pick(diff.d)], null=diff.null)
 
 
 def _row_lines(table: Table, group: str, data: dict[str, Seeds], summed: dict[str, dict[str, float]]) -> list[str]:
@@ -305,8 +321,11 @@ def render_table(table: Table) -> str:
         ]
         for d, r, q, h in zip(diffs, results, bh, holm):
             n = f"{r.n} pairs" if d.paired else f"{len(data[d.a].seeds)} vs {len(data[d.b].seeds)}"
+            name = f"{label[d.a]} − {label[d.b]}"
+            if d.c is not None:
+                name = f"({name}) − ({label[d.c]} − {label[d.d]})"
             out.append(
-                f"| {label[d.a]} − {label[d.b]} | {d.group} | {n} | {r.text('+.3f')} "
+                f"| {name} | {d.group} | {n} | {r.text('+.3f')} "
                 f"| {'PAIRED' if d.paired else 'DIFF'} | {_null_text(d)} | {stats.p_text(r.p)} | {stats.p_text(q)} "
                 f"| {stats.p_text(h)} |"
             )

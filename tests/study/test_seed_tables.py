@@ -119,6 +119,34 @@ def test_a_difference_with_a_margin_tests_within_the_margin_not_zero(tmp_path):
     assert "| PAIRED | 0 |" in rendered and "| PAIRED | −0.05 (within 0.05) |" in rendered
 
 
+def test_a_contrast_pairs_the_difference_of_differences_over_the_seeds_all_four_rows_share(tmp_path):
+    # An error's cost at two magnitudes: per seed 0.20 (± 0.01) at the first, 0.05 (± 0.01) at the
+    # second, so their contrast is 0.15; the fourth row lacks seed 5, which every row must have.
+    rng = np.random.default_rng(2)
+    base = rng.uniform(0.6, 0.8, 6)
+    rows = {
+        "one": base,
+        "per": base - 0.20 + rng.uniform(-0.01, 0.01, 6),
+        "one47": base + 0.05,
+        "per47": base + 0.05 - 0.05 + rng.uniform(-0.01, 0.01, 6),
+    }
+    paths = {
+        name: _evaluations(tmp_path, name, {("EF5", k): (0.9, float(v[k])) for k in range(6 if name != "per47" else 5)})
+        for name, v in rows.items()
+    }
+    spec = '[[table]]\nid = "c"\ntitle = "costs"\ngroups = ["perturbed"]\n'
+    for name, path in paths.items():
+        spec += f'[[table.row]]\nname = "{name}"\nlabel = "row {name}"\nevaluations = "{path}"\n'
+    spec += '[[table.difference]]\na = "per"\nb = "one"\nc = "per47"\nd = "one47"\ngroup = "perturbed"\npaired = true\n'
+    table = seed_tables.load_spec(_spec(tmp_path, spec))[0]
+    data = {r.name: seed_tables.read_row(r) for r in table.rows}
+    result = seed_tables.difference(table.differences[0], data)
+    per_seed = (rows["per"] - rows["one"] - (rows["per47"] - rows["one47"]))[:5]
+    assert result.method == stats.PAIRED and result.n == 5  # seed 5 left out: per47 lacks it
+    assert result.value == pytest.approx(per_seed.mean()) and result.high < -0.1 and result.p < 0.05
+    assert "| (row per − row one) − (row per47 − row one47) | perturbed | 5 pairs |" in seed_tables.render_table(table)
+
+
 def test_a_named_family_is_adjusted_apart_from_the_tables_other_differences(files):
     tmp_path, plain, method, _ = files
     spec = _spec(tmp_path, _table(plain, method).replace('group = "clean"', 'group = "clean"\nfamily = "own"'))
@@ -177,6 +205,9 @@ def test_a_rows_interval_is_the_same_in_every_table(files):
         (lambda t: t.replace('name = "method"', 'name = "plain"'), "two rows share a name"),
         (lambda t: t.replace("paired = true", "paired = true\nmargin = 5", 1), "margin must be a number between 0"),
         (lambda t: t.replace("paired = true", 'paired = true\nmargin = "0.05"', 1), "margin must be a number"),
+        (lambda t: t.replace("paired = true", 'paired = true\nc = "plain"', 1), "a contrast names both c and d"),
+        (lambda t: t.replace("paired = true", 'paired = false\nc = "plain"\nd = "method"', 1), "(c, d) is paired"),
+        (lambda t: t.replace("paired = true", 'paired = true\nc = "plain"\nd = "x"', 1), "'x' is not a row of"),
     ],
 )
 def test_a_bad_spec_is_one_line_and_exit_2(files, capsys, mutate, message):
