@@ -233,10 +233,16 @@ def read_row(row: Row) -> Seeds:
         missing = sorted(set(row.seeds) - set(chosen))
         raise SpecError(f"row {row.name}: {row.evaluations} has no run of seed(s) {missing}")
     try:
-        success = {g: np.array([r[g]["success"] for _, r in picked], float) for g in GROUPS if g in picked[0][1]}
+        success = {g: np.array([r[g]["success"] for _, r in picked], float) for g in _groups(picked[0][1])}
     except (KeyError, TypeError) as e:
         raise SpecError(f"row {row.name}: a record of {row.evaluations} lacks a group's success ({e})") from None
     return Seeds(tuple(chosen), success)
+
+
+def _groups(record: dict) -> list[str]:
+    """The groups a record holds robots of: a clean team trained alone (clean-alone) is evaluated
+    on 0 perturbed episodes, so its row has no perturbed group to print or compare."""
+    return [g for g in GROUPS if g in record and record[g].get("episodes", 1) != 0]
 
 
 def _run_dir(evaluations: Path, run: str) -> Path:

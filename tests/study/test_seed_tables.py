@@ -180,6 +180,23 @@ def test_a_row_reads_a_dose_json_by_run_name_beside_it_or_in_its_runs_folder(tmp
         seed_tables.read_row(seed_tables.Row("none", "none", path, runs="BF5-m0.1-oversampled-*"))
 
 
+def test_a_group_a_run_has_no_robots_of_is_left_out_of_its_row(tmp_path):
+    """A clean team trained alone (clean-alone) is evaluated on 0 perturbed episodes: its row has a
+    clean group only, so the perturbed block leaves it out and a difference asking for it is refused."""
+    run = tmp_path / "archive" / "runs" / "base15-clean-alone-s0"
+    run.mkdir(parents=True)
+    (run / "config.json").write_text(json.dumps({"config": {"scenario": "base", "seed": 0}}))
+    record = {"run": run.name, "clean": {"success": 0.95, "episodes": 600},
+              "perturbed": {"success": float("nan"), "episodes": 0}}  # fmt: skip
+    path = tmp_path / "archive" / "dose.json"
+    path.write_text(json.dumps([record]))
+    got = seed_tables.read_row(seed_tables.Row("alone", "clean alone", path))
+    assert list(got.success) == ["clean"] and list(got.success["clean"]) == [0.95]
+    diff = seed_tables.Difference("alone", "alone", "perturbed", paired=True)
+    with pytest.raises(seed_tables.SpecError, match="row alone has no perturbed group"):
+        seed_tables.difference(diff, {"alone": got})
+
+
 def test_a_rows_interval_is_the_same_in_every_table(files):
     tmp_path, plain, method, _ = files
     alone = seed_tables.render_table(seed_tables.load_spec(_spec(tmp_path, _table(plain, method)))[0])
